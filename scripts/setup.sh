@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Sets up a fresh Debian machine for Tendril: the CPU Vulkan driver (lavapipe)
+# when no Vulkan device exists, and a virtual environment at .venv with the
+# project installed. Safe to run twice: every step checks before it acts.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+need_vulkan_driver() {
+  # lavapipe must be Mesa >= 24.3 (SAPIEN needs VK_KHR_external_semaphore_fd).
+  [ -f /usr/share/vulkan/icd.d/lvp_icd.json ] || return 0
+  local v
+  v=$(dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null | sed -E 's/^[0-9]+://; s/[^0-9.].*//')
+  [ -n "$v" ] || return 1  # driver present but not from dpkg: trust it
+  dpkg --compare-versions "$v" lt 24.3
+}
+
+install_vulkan_driver() {
+  local sudo=""
+  [ "$(id -u)" = 0 ] || sudo="sudo"
+  if grep -q '^12' /etc/debian_version 2>/dev/null; then
+    if [ ! -f /etc/apt/sources.list.d/backports.sources ] && [ -f /etc/apt/sources.list.d/debian.sources ]; then
+      awk 'BEGIN{RS="";ORS="\n\n"} /Suites: bookworm( |$)/{sub(/Suites:[^\n]*/,"Suites: bookworm-backports"); print; exit}' \
+        /etc/apt/sources.list.d/debian.sources | $sudo tee /etc/apt/sources.list.d/backports.sources >/dev/null
+    fi
+    $sudo apt-get update -qq
+    $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers libvulkan1 >/dev/null
+  else
+    $sudo apt-get update -qq
+    $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers libvulkan1 >/dev/null
+  fi
+}
+
+if command -v apt-get >/dev/null && [ "${TENDRIL_SKIP_VULKAN:-0}" != 1 ] && need_vulkan_driver; then
+  echo "setup: installing the CPU Vulkan driver (Mesa lavapipe)"
+  install_vulkan_driver
+fi
+
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv"
+  "$PY" -m venv .venv
+fi
+stamp=.venv/.tendril-installed
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+  echo "setup: installing the project into .venv"
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e ".[test]"
+  # sapien pulls the GUI build of OpenCV; the headless build must own cv2.
+  .venv/bin/python -m pip install -q --force-reinstall --no-deps "opencv-python-headless==4.11.0.86"
+  touch "$stamp"
+fi

@@ -1,0 +1,180 @@
+"""The scenario schema: robot, camera, goal, obstacles and learning rates.
+
+A scenario file is JSON validated by these models; unknown fields are errors,
+so a typo never passes silently. Units are in the field names (``_m``,
+``_deg``). Coordinates: the robot's base is at the origin and points along
++z; positive bending at bending plane 0 bends towards +x. The paper's figures
+look at the robot from +y, so +x is on the viewer's left (docs/lattice.md).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from .lattice import Dof, Lattice
+
+Vec3 = tuple[float, float, float]
+Unit = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class Section(Strict):
+    name: str = Field(min_length=1)
+    length_m: float = Field(gt=0.0, le=10.0)
+    bending_deg: list[float] = Field(min_length=1, description="lattice values of the bending angle")
+    phi_deg: list[float] | None = Field(None, min_length=1, description="bending planes; omit for planar")
+    phi_wrap: bool = Field(False, description="phi steps wrap around (last value +1 gives the first)")
+
+    @field_validator("bending_deg", "phi_deg")
+    @classmethod
+    def _distinct(cls, values: list[float] | None) -> list[float] | None:
+        if values is not None and len(set(values)) != len(values):
+            raise ValueError("values must be distinct")
+        if values is not None and any(abs(v) > 360 for v in values):
+            raise ValueError("angles must lie within [-360, 360] degrees")
+        return values
+
+
+class Robot(Strict):
+    sections: list[Section] = Field(min_length=1, max_length=4)
+    links_per_section: int = Field(12, ge=2, le=200)
+    radius_m: float = Field(0.005, gt=0.0, le=0.2)
+    action_labels: list[str] | None = None
+
+
+class Camera(Strict):
+    width: int = Field(64, ge=8, le=1024)
+    height: int = Field(64, ge=8, le=1024)
+    fov_deg: float = Field(60.0, gt=1.0, lt=179.0, description="vertical field of view")
+    near_m: float = Field(0.01, gt=0.0)
+    far_m: float = Field(10.0, gt=0.0)
+
+
+class Goal(Strict):
+    position_m: Vec3
+    radius_m: float = Field(0.08, gt=0.0, le=2.0)
+    color_rgb: tuple[Unit, Unit, Unit] = (0.1, 0.35, 1.0)
+
+
+class Segmentation(Strict):
+    """Colour segmentation of the goal in OpenCV's HSV (H 0..179, S and V 0..255)."""
+
+    hsv_low: tuple[int, int, int] = (95, 120, 60)
+    hsv_high: tuple[int, int, int] = (135, 255, 255)
+    min_pixels: int = Field(1, ge=1, description="fewer goal pixels than this count as no goal")
+    saturation_fraction: float = Field(0.1, gt=0.0, le=1.0, description="S_obj = 1 at this share of the frame")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Segmentation:
+        for lo, hi, limit in zip(self.hsv_low, self.hsv_high, (179, 255, 255)):
+            if not 0 <= lo <= hi <= limit:
+                raise ValueError("need 0 <= hsv_low <= hsv_high <= (179, 255, 255)")
+        return self
+
+
+class Box(Strict):
+    shape: Literal["box"]
+    position_m: Vec3
+    half_size_m: tuple[float, float, float]
+    color_rgb: tuple[Unit, Unit, Unit] = (0.3, 0.3, 0.3)
+
+
+class Sphere(Strict):
+    shape: Literal["sphere"]
+    position_m: Vec3
+    radius_m: float = Field(gt=0.0)
+    color_rgb: tuple[Unit, Unit, Unit] = (0.3, 0.3, 0.3)
+
+
+class Capsule(Strict):
+    """A capsule along its local x axis, turned by ``quaternion_wxyz``."""
+
+    shape: Literal["capsule"]
+    position_m: Vec3
+    radius_m: float = Field(gt=0.0)
+    half_length_m: float = Field(gt=0.0)
+    quaternion_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    color_rgb: tuple[Unit, Unit, Unit] = (0.3, 0.3, 0.3)
+
+
+Obstacle = Annotated[Box | Sphere | Capsule, Field(discriminator="shape")]
+
+
+class Region(Strict):
+    """An axis-aligned box of workspace the robot must not enter."""
+
+    min_m: Vec3
+    max_m: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Region:
+        if any(lo >= hi for lo, hi in zip(self.min_m, self.max_m)):
+            raise ValueError("min_m must be below max_m on every axis")
+        return self
+
+
+class VirtualObstacles(Strict):
+    states: list[str] = Field(default_factory=list, description="forbidden states by name, e.g. 'S7'")
+    regions: list[Region] = Field(default_factory=list)
+
+
+class World(Strict):
+    ambient_rgb: tuple[Unit, Unit, Unit] = (0.03, 0.03, 0.03)
+    goal_light: float = Field(1.0, ge=0.0, le=100.0, description="emission strength of the goal")
+
+
+class Learning(Strict):
+    """Hyper-parameters of Algorithm 1, in one place."""
+
+    alpha: float = Field(0.1, gt=0.0, le=10.0, description="actor learning rate (line 8)")
+    beta: float = Field(0.3, gt=0.0, le=10.0, description="critic learning rate (line 9)")
+    gamma: float = Field(0.95, ge=0.0, le=1.0, description="discount factor (line 7)")
+    iterations: int = Field(1500, ge=1, le=10_000_000)
+    theta0: Vec3 = (0.0, 0.0, 0.0)
+    w0: Vec3 = (0.0, 0.0, 0.0)
+
+
+class Scenario(Strict):
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    description: str = ""
+    robot: Robot
+    camera: Camera = Camera()
+    goal: Goal
+    segmentation: Segmentation = Segmentation()
+    world: World = World()
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    virtual_obstacles: VirtualObstacles = VirtualObstacles()
+    learning: Learning = Learning()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        lattice = self.lattice()
+        known = set(lattice.state_names)
+        unknown = [s for s in self.virtual_obstacles.states if s not in known]
+        if unknown:
+            raise ValueError(f"virtual_obstacles.states names unknown states {unknown} (valid: S1..S{lattice.n_states})")
+        return self
+
+    def lattice(self) -> Lattice:
+        dofs: list[Dof] = []
+        for i, sec in enumerate(self.robot.sections):
+            dofs.append(Dof(i, "kappa", tuple(sec.bending_deg)))
+            if sec.phi_deg is not None:
+                dofs.append(Dof(i, "phi", tuple(sec.phi_deg), wrap=sec.phi_wrap))
+        labels = tuple(self.robot.action_labels) if self.robot.action_labels else None
+        if labels is not None and len(labels) != 3 * len(dofs):
+            raise ValueError(f"robot.action_labels has {len(labels)} labels, the lattice has {3 * len(dofs)} actions")
+        return Lattice(tuple(dofs), tuple(s.length_m for s in self.robot.sections), labels)
+
+    @property
+    def robot_length_m(self) -> float:
+        return math.fsum(s.length_m for s in self.robot.sections)
+
+    def virtual_state_indices(self) -> list[int]:
+        return sorted(int(s[1:]) - 1 for s in self.virtual_obstacles.states)
