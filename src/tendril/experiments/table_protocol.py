@@ -1,0 +1,78 @@
+"""Table I's protocol (Sec. III.B): 10 runs from each start state, the mean final policy.
+
+Execution ``r`` starts in state ``r // runs_per_state`` and draws its random
+numbers from ``execution_rng(seed, r)``, so any single run can be replayed
+alone (by the one-execution loop, or by a remote learner) with equal results.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from ..core.lattice import Lattice
+from ..core.scenario import Learning
+from ..core.vectorized import VectorResult, train_vectorized
+
+RUNS_PER_STATE = 10
+
+
+def paper_table() -> dict:
+    """Table I of the paper as data: actions, states, percent (6 x 15)."""
+    return json.loads(resources.files("tendril.experiments").joinpath("paper_table1.json").read_text())
+
+
+def protocol_starts(lattice: Lattice, runs_per_state: int = RUNS_PER_STATE) -> np.ndarray:
+    return np.repeat(np.arange(lattice.n_states), runs_per_state)
+
+
+@dataclass
+class TableResult:
+    lattice: Lattice
+    percent: np.ndarray  # (n_actions, n_states), mean final policy in percent
+    final_theta: np.ndarray  # (runs, 3)
+    theta_history: np.ndarray  # (T + 1, runs, 3)
+    seed: int
+
+    def table_json(self) -> dict:
+        return {
+            "actions": self.lattice.action_names,
+            "states": self.lattice.state_names,
+            "percent": np.round(self.percent, 4).tolist(),
+        }
+
+    def theta_json(self) -> dict:
+        return {
+            "seed": self.seed,
+            "runs": int(self.final_theta.shape[0]),
+            "features": ["dI_avg", "dS_obj", "B"],
+            "final_theta": self.final_theta.tolist(),
+            "mean_theta": self.theta_history.mean(axis=1).tolist(),
+            "std_theta": self.theta_history.std(axis=1).tolist(),
+        }
+
+
+def mean_policy_percent(lattice: Lattice, policies: np.ndarray) -> np.ndarray:
+    """Mean over runs of each run's final policy, as Table I lays it out: (actions, states) in percent."""
+    return policies.mean(axis=0).T * 100.0
+
+
+def table_from_result(lattice: Lattice, result: VectorResult, seed: int) -> TableResult:
+    percent = mean_policy_percent(lattice, result.policy_tables(lattice))
+    return TableResult(lattice, percent, result.theta, result.theta_history, seed)
+
+
+def run_table_protocol(lattice: Lattice, env, learning: Learning, seed: int = 0,
+                       runs_per_state: int = RUNS_PER_STATE, iterations: int | None = None,
+                       progress: Callable[[int], None] | None = None) -> TableResult:
+    result = train_vectorized(lattice, env, learning, seed, protocol_starts(lattice, runs_per_state),
+                              iterations=iterations, progress=progress)
+    return table_from_result(lattice, result, seed)
+
+
+def mean_absolute_difference(percent: np.ndarray, other: np.ndarray) -> float:
+    return float(np.abs(np.asarray(percent) - np.asarray(other)).mean())

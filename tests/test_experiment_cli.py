@@ -1,0 +1,19 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+FEATURES = Path(__file__).parents[1] / "scenarios" / "features" / "planar-paper.json"
+
+
+def test_experiment_planar_writes_table_and_theta(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "tendril", "experiment", "planar", "--features", str(FEATURES),
+                           "--out", str(tmp_path), "--seed", "1"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    table = json.loads((tmp_path / "table.json").read_text())
+    assert table["actions"] == ["up", "stay", "down", "left", "stay", "right"]
+    assert table["states"] == [f"S{k}" for k in range(1, 16)]
+    assert len(table["percent"]) == 6 and all(len(row) == 15 for row in table["percent"])
+    theta = json.loads((tmp_path / "theta.json").read_text())
+    assert len(theta["final_theta"]) == 150 and len(theta["mean_theta"]) == 1501
+    assert "mean absolute difference" in proc.stdout
