@@ -45,7 +45,13 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "setup: installing the project into .venv"
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -e ".[test]"
-  # sapien pulls the GUI build of OpenCV; the headless build must own cv2.
-  .venv/bin/python -m pip install -q --force-reinstall --no-deps "opencv-python-headless==4.11.0.86"
+  # sapien pulls the GUI build of OpenCV, which shares the cv2 folder with the
+  # headless build: remove it, then reinstall the headless build over the gap.
+  if .venv/bin/python -m pip show -q opencv-python >/dev/null 2>&1; then
+    headless=$(.venv/bin/python -c "import importlib.metadata as m; print(m.version('opencv-python-headless'))")
+    .venv/bin/python -m pip uninstall -q -y opencv-python
+    .venv/bin/python -m pip install -q --force-reinstall --no-deps "opencv-python-headless==$headless"
+  fi
+  .venv/bin/python -c "import cv2, sapien, zenoh" || { echo "setup: the installed packages do not import" >&2; exit 1; }
   touch "$stamp"
 fi
