@@ -1,0 +1,161 @@
+"""The policy file: what a training run produces and the registry stores (JSON, no pickle).
+
+It carries everything needed to use the policy again without the learner:
+theta and w, the scenario and its lattice, the learner's memory of features
+and blocked transitions, the action-probability table, theta against
+iteration, and where it all came from (provenance).
+"""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from . import __version__
+from .core.features import FeatureMemory
+from .core.qac import policy_table
+from .core.scenario import Scenario
+
+FORMAT = "tendril.policy/1"
+Vec3 = tuple[float, float, float]
+
+
+class Frozen(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class Provenance(Frozen):
+    run_id: str = Field(min_length=1, max_length=200)
+    seed: int
+    alpha: float
+    beta: float
+    gamma: float
+    iterations: int = Field(ge=0, description="iterations each execution ran")
+    executions: int = Field(1, ge=1)
+    robot: list[str] = Field(min_length=1, description="robot ids the executions ran on")
+    link_profile: str = "none"
+    package_version: str = __version__
+    converged_at: list[int | None] | None = None
+    warm_start_from: str | None = Field(None, description="the policy whose theta started this run")
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+
+
+class Memory(Frozen):
+    """The learner's knowledge: features per state (null = never observed), blocked moves."""
+
+    I_avg: list[float | None]
+    S_obj: list[float | None]
+    blocked: list[tuple[int, int]] = Field(default_factory=list, description="[state, action], 0-based")
+
+
+class Execution(Frozen):
+    theta: Vec3
+    w: Vec3
+    start_state: int = Field(ge=0)
+    final_state: int = Field(ge=0)
+
+
+class ActionTable(Frozen):
+    """Table I's layout: percent[action][state]."""
+
+    actions: list[str]
+    states: list[str]
+    percent: list[list[float]]
+
+
+class PolicyFile(Frozen):
+    format: Literal["tendril.policy/1"] = FORMAT
+    theta: Vec3 = Field(description="[dI_avg, dS_obj, B] coefficients (mean over executions)")
+    w: Vec3
+    scenario: Scenario
+    lattice: dict
+    memory: Memory
+    table: ActionTable
+    executions: list[Execution] = Field(min_length=1)
+    theta_history: list[Vec3] = Field(default_factory=list, description="mean theta against iteration")
+    provenance: Provenance
+
+    @model_validator(mode="after")
+    def _consistent(self) -> PolicyFile:
+        lat = self.scenario.lattice()
+        n, a = lat.n_states, lat.n_actions
+        if self.lattice.get("n_states") != n or self.lattice.get("n_actions") != a:
+            raise ValueError(f"lattice says {self.lattice.get('n_states')} states and "
+                             f"{self.lattice.get('n_actions')} actions; the scenario's has {n} and {a}")
+        if len(self.memory.I_avg) != n or len(self.memory.S_obj) != n:
+            raise ValueError(f"memory.I_avg and memory.S_obj need {n} entries, one per state")
+        for v in self.memory.I_avg + self.memory.S_obj:
+            if v is not None and not 0.0 <= v <= 1.0:
+                raise ValueError("memory features must lie in [0, 1]")
+        bad = [b for b in self.memory.blocked if not (0 <= b[0] < n and 0 <= b[1] < a)]
+        if bad:
+            raise ValueError(f"memory.blocked entries {bad[:3]} are outside {n} states x {a} actions")
+        t = self.table
+        if t.states != lat.state_names or t.actions != lat.action_names:
+            raise ValueError("table.states and table.actions must be the lattice's names")
+        if len(t.percent) != a or any(len(row) != n for row in t.percent):
+            raise ValueError(f"table.percent must be {a} rows (actions) x {n} columns (states)")
+        if any(e.start_state >= n or e.final_state >= n for e in self.executions):
+            raise ValueError(f"execution states must lie in 0..{n - 1}")
+        return self
+
+    def feature_memory(self) -> FeatureMemory:
+        lat = self.scenario.lattice()
+        mem = FeatureMemory.empty(lat)
+        for k, (i, s) in enumerate(zip(self.memory.I_avg, self.memory.S_obj)):
+            if i is not None and s is not None:
+                mem.seen[k], mem.i_avg[k], mem.s_obj[k] = True, i, s
+        for s, a in self.memory.blocked:
+            mem.blocked[s, a] = True
+        return mem
+
+    def probabilities(self) -> np.ndarray:
+        """pi(a|s) of the stored theta and memory, (n_states, n_actions)."""
+        return policy_table(self.scenario.lattice(), self.feature_memory(), np.asarray(self.theta))
+
+
+def merged_memory(memories: list[FeatureMemory]) -> FeatureMemory:
+    """What the executions together observed (features agree across executions of one scene)."""
+    first = memories[0]
+    merged = FeatureMemory(first.seen.copy(), first.i_avg.copy(), first.s_obj.copy(), first.blocked.copy())
+    for mem in memories[1:]:
+        new = mem.seen & ~merged.seen
+        merged.i_avg[new], merged.s_obj[new] = mem.i_avg[new], mem.s_obj[new]
+        merged.seen |= mem.seen
+        merged.blocked |= mem.blocked
+    return merged
+
+
+def build_policy_file(scenario: Scenario, thetas: np.ndarray, ws: np.ndarray, memories: list[FeatureMemory],
+                      start_states: list[int], final_states: list[int], theta_history: np.ndarray | None,
+                      provenance: Provenance) -> PolicyFile:
+    """Assemble a policy file from K executions' final state."""
+    lat = scenario.lattice()
+    tables = np.stack([policy_table(lat, m, t) for m, t in zip(memories, thetas)])
+    mem = merged_memory(memories)
+    history = [] if theta_history is None else [tuple(map(float, row)) for row in theta_history]
+    return PolicyFile(
+        theta=tuple(map(float, np.mean(thetas, axis=0))),
+        w=tuple(map(float, np.mean(ws, axis=0))),
+        scenario=scenario,
+        lattice=lat.describe(),
+        memory=Memory(
+            I_avg=[float(v) if s else None for v, s in zip(mem.i_avg, mem.seen)],
+            S_obj=[float(v) if s else None for v, s in zip(mem.s_obj, mem.seen)],
+            blocked=[(int(s), int(a)) for s, a in zip(*np.nonzero(mem.blocked))],
+        ),
+        table=ActionTable(actions=lat.action_names, states=lat.state_names,
+                          percent=np.round(tables.mean(axis=0).T * 100.0, 4).tolist()),
+        executions=[Execution(theta=tuple(map(float, t)), w=tuple(map(float, w)), start_state=int(s0), final_state=int(s1))
+                    for t, w, s0, s1 in zip(thetas, ws, start_states, final_states)],
+        theta_history=history,
+        provenance=provenance,
+    )
+
+
+def utc_now() -> datetime:
+    return datetime.now(timezone.utc)
