@@ -1,0 +1,135 @@
+"""Commands `tendril router`, `tendril sim` and `tendril snapshot`.
+
+zenoh and sapien are imported inside the commands so that `tendril --help`
+stays fast.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from pathlib import Path
+from typing import Annotated, NoReturn
+
+import typer
+from rich.console import Console
+
+from tendril.files import load_scenario
+from tendril.settings import load_settings
+from tendril.wire import LINK_PROFILES
+
+LINK_HELP = (
+    "Link flags override the fields of --link-profile; TENDRIL_LINK_PROFILE, TENDRIL_DELAY_MS, ... set them too."
+)
+
+
+def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+    app.command(help="Run a Zenoh router until SIGINT or SIGTERM.")(router)
+    app.command(help=f"Serve simulated robots over Zenoh until SIGINT or SIGTERM. {LINK_HELP}")(sim)
+    app.command(help="Render a scenario's states: DIR/features.json and DIR/mosaic.png.")(snapshot)
+
+
+def router(
+    listen: Annotated[
+        list[str] | None,
+        typer.Option("--listen", help="endpoint to listen on (repeatable); default tcp/127.0.0.1:7447"),
+    ] = None,
+) -> None:
+    from tendril.zenoh_config import open_session
+
+    endpoints = listen or [load_settings().router_endpoint]
+    session = open_session("router", listen=endpoints)
+    print(f"tendril router ready: listening on {', '.join(endpoints)}", flush=True)
+    wait_for_stop_signal()
+    session.close()
+
+
+def sim(
+    robot: Annotated[
+        list[str] | None, typer.Option("--robot", help="robot id to serve (repeatable); default tendril-1")
+    ] = None,
+    scenario: Annotated[str | None, typer.Option(help="built-in scenario name or JSON file; default planar")] = None,
+    connect: Annotated[str | None, typer.Option(help="router endpoint; default tcp/127.0.0.1:7447")] = None,
+    link_profile: Annotated[str | None, typer.Option(help=f"one of {', '.join(LINK_PROFILES)}; default none")] = None,
+    delay_ms: Annotated[float | None, typer.Option(help="mean one-way delay, ms")] = None,
+    jitter_ms: Annotated[float | None, typer.Option(help="standard deviation of the one-way delay, ms")] = None,
+    loss: Annotated[float | None, typer.Option(help="probability that a message is lost")] = None,
+    duplicate: Annotated[float | None, typer.Option(help="probability that a message arrives twice")] = None,
+    reorder: Annotated[float | None, typer.Option(help="probability that a message is held back and overtaken")] = None,
+    seed: Annotated[int | None, typer.Option(help="seed of the link's random draws")] = None,
+) -> None:
+    settings = load_settings(
+        robots=robot or None,
+        scenario=scenario,
+        router_endpoint=connect,
+        link_profile=link_profile,
+        delay_ms=delay_ms,
+        jitter_ms=jitter_ms,
+        loss=loss,
+        duplicate=duplicate,
+        reorder=reorder,
+        seed=seed,
+    )
+    model = load_scenario(settings.scenario)
+    link = settings.link()
+
+    from tendril.link import favour_latency
+    from tendril.zenoh_config import open_session
+
+    from .scene import RenderingUnavailable
+    from .service import SimHost
+
+    favour_latency()
+
+    session = open_session(
+        "client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s
+    )
+    try:
+        host = SimHost(session, model, settings.robots, link, settings.seed)
+    except RenderingUnavailable as exc:
+        session.close()
+        fail(f"cannot render: {exc}")
+    lattice = model.lattice()
+    for robot_id in host.robots:
+        print(
+            f"tendril sim ready: robot {robot_id} on {settings.router_endpoint} "
+            f"(scenario {model.name}, {lattice.n_states} states, {lattice.n_actions} actions, link {link.profile})",
+            flush=True,
+        )
+    wait_for_stop_signal()
+    host.close()
+    session.close()
+
+
+def snapshot(
+    scenario: Annotated[str, typer.Option(help="built-in scenario name or JSON file")],
+    out: Annotated[Path, typer.Option(help="directory for features.json and mosaic.png")],
+) -> None:
+    model = load_scenario(scenario)
+
+    from .scene import RenderingUnavailable
+    from .snapshot import write_snapshot
+
+    try:
+        table = write_snapshot(model, out)
+    except RenderingUnavailable as exc:
+        fail(f"cannot render: {exc}")
+    seeing = sum(s > 0 for s in table["S_obj"])
+    print(
+        f"snapshot of {model.name}: {len(table['states'])} states, {seeing} see the goal,"
+        f" {len(table['blocked'])} moves blocked -> {out / 'features.json'}, {out / 'mosaic.png'}"
+    )
+
+
+def wait_for_stop_signal() -> None:
+    """Block until SIGINT or SIGTERM; either ends the command cleanly."""
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    stop.wait()
+
+
+def fail(message: str) -> NoReturn:
+    """End the command with a message and exit code 1 (the environment, not the input, is at fault)."""
+    Console(stderr=True).print(f"[bold red]error:[/] {message}", highlight=False)
+    raise typer.Exit(1)

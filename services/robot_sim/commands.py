@@ -1,0 +1,149 @@
+"""Applying commands to a scene: validation, the move rules, at-most-once replies.
+
+No networking here: ``CommandHandler.handle`` takes the raw bytes of one
+command and returns the reply to send, so the rules of docs/protocol.md can be
+tested without Zenoh.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+from pydantic import ValidationError
+
+from tendril.core.lattice import OFF_LATTICE
+from tendril.core.scenario import Scenario
+from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, Reason, ReplyMeta, describe_briefly
+
+if TYPE_CHECKING:
+    from .scene import TendrilScene
+
+# Replies kept for duplicates: enough for minutes of retransmissions at the
+# gateway's round trip, bounded in bytes too since large cameras give large PNGs.
+REPLY_CACHE_ENTRIES = 1024
+REPLY_CACHE_BYTES = 64 * 1024 * 1024
+
+# All scenes of a process render through one Vulkan device; SAPIEN does not
+# document concurrent submissions from several threads as safe, so robots
+# take turns at the renderer (physics checks still run side by side).
+RENDER_LOCK = threading.Lock()
+
+
+@dataclass(frozen=True)
+class Reply:
+    """What to send back: the metadata on ``state`` and, unless it is an error, the PNG on ``camera``."""
+
+    meta_json: bytes  # ReplyMeta or ErrorReply JSON; also the camera attachment
+    png: bytes | None
+
+    @property
+    def size(self) -> int:
+        return len(self.meta_json) + len(self.png or b"")
+
+
+class CommandRefused(ValueError):
+    """A command that cannot be read or names something out of range."""
+
+    def __init__(self, message: str, run: str | None = None, seq: int | None = None) -> None:
+        super().__init__(message)
+        self.run, self.seq = run, seq
+
+
+class CommandHandler:
+    """One robot's command rules over its scene. Not thread-safe: one caller at a time."""
+
+    def __init__(self, scene: TendrilScene, scenario: Scenario, clock: Callable[[], float] = time.time) -> None:
+        self.scene = scene
+        self.lattice = scene.lattice
+        self._virtual = frozenset(scenario.virtual_state_indices())
+        self.clock = clock
+        self._replies: OrderedDict[tuple[str, int], Reply] = OrderedDict()
+        self._cached_bytes = 0
+
+    def handle(self, raw: bytes) -> Reply:
+        """The reply to one command, applying it unless its (run, seq) was applied before."""
+        try:
+            command = self.parse(raw)
+        except CommandRefused as exc:
+            error = ErrorReply(run=exc.run, seq=exc.seq, state=self.scene.state, error=str(exc), stamp=self.clock())
+            return Reply(error.to_json(), None)
+        key = (command.run, command.seq)
+        if key in self._replies:
+            return self._replies[key]
+        valid, reason = self._apply(command)
+        meta = ReplyMeta(
+            run=command.run, seq=command.seq, state=self.scene.state, valid=valid, reason=reason, stamp=self.clock()
+        )
+        with RENDER_LOCK:
+            image = self.scene.render()
+        reply = Reply(meta.to_json(), encode_png(image))
+        self._remember(key, reply)
+        return reply
+
+    def parse(self, raw: bytes) -> Command:
+        """The command in ``raw``, or CommandRefused with whatever of (run, seq) could be read."""
+        if len(raw) > MAX_COMMAND_BYTES:
+            raise CommandRefused(f"command is {len(raw)} bytes, more than the limit of {MAX_COMMAND_BYTES}")
+        try:
+            data = json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise CommandRefused("command is not UTF-8 text") from None
+        except json.JSONDecodeError as exc:
+            raise CommandRefused(f"command is not JSON: {exc.msg} at column {exc.colno}") from None
+        except RecursionError:
+            raise CommandRefused("command is nested too deeply") from None
+        if not isinstance(data, dict):
+            raise CommandRefused(f"command must be a JSON object, got {type(data).__name__}")
+        run = data.get("run") if isinstance(data.get("run"), str) else None
+        seq = data.get("seq") if type(data.get("seq")) is int else None
+        try:
+            command = Command.model_validate(data)
+        except ValidationError as exc:
+            raise CommandRefused(f"invalid command: {describe_briefly(exc)}", run, seq) from None
+        if command.action is not None and not 0 <= command.action < self.lattice.n_actions:
+            raise CommandRefused(f"action {command.action} is outside 0..{self.lattice.n_actions - 1}", run, seq)
+        if command.state is not None and not 0 <= command.state < self.lattice.n_states:
+            raise CommandRefused(f"state {command.state} is outside 0..{self.lattice.n_states - 1}", run, seq)
+        return command
+
+    def _apply(self, command: Command) -> tuple[bool, Reason | None]:
+        """Move the robot if the command allows it; (valid, reason it was refused)."""
+        here = self.scene.state
+        if command.op == "step":
+            target = int(self.lattice.neighbours[here, command.action])
+            if target == OFF_LATTICE:
+                return False, "limit"
+            if target == here:  # a stay action
+                return True, None
+            verdict = self.scene.check_transition(here, target)
+            if verdict is not None:
+                return False, verdict
+        else:  # reset and goto teleport: only a virtually forbidden state is refused
+            target = command.state
+            if target in self._virtual:
+                return False, "virtual"
+        self.scene.set_state(target)
+        return True, None
+
+    def _remember(self, key: tuple[str, int], reply: Reply) -> None:
+        self._replies[key] = reply
+        self._cached_bytes += reply.size
+        while len(self._replies) > REPLY_CACHE_ENTRIES or self._cached_bytes > REPLY_CACHE_BYTES:
+            _, dropped = self._replies.popitem(last=False)
+            self._cached_bytes -= dropped.size
+
+
+def encode_png(rgb: np.ndarray) -> bytes:
+    """PNG of an RGB image (OpenCV writes BGR, hence the swap)."""
+    ok, buffer = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise RuntimeError("OpenCV could not encode the camera image as PNG")
+    return buffer.tobytes()

@@ -1,0 +1,127 @@
+"""Starting Tendril's services as separate OS processes, and stopping them cleanly.
+
+Used by the commands that bring up the pipeline themselves (`tendril
+experiment` without --connect, `tendril up`) and by the tests. A child is
+ready when it prints its ready line; every child is stopped with SIGTERM,
+then SIGKILL, in reverse order of start, so nothing outlives its parent.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import InputError
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def tendril_command(*args: str) -> list[str]:
+    """The argv that runs `tendril ARGS` with this interpreter."""
+    return [sys.executable, "-m", "tendril", *args]
+
+
+class Child:
+    def __init__(self, name: str, argv: Sequence[str], env: dict[str, str] | None, log_path: Path | None):
+        self.name, self.argv = name, list(argv)
+        self.lines: deque[str] = deque(maxlen=200)
+        self._log = open(log_path, "a") if log_path else None  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     env={**os.environ, **(env or {})}, start_new_session=True, bufsize=1)
+        self._reader = threading.Thread(target=self._read, name=f"read-{name}", daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+            if self._log:
+                self._log.write(line)
+                self._log.flush()
+
+    def wait_for(self, text: str, timeout_s: float, count: int = 1) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if sum(text in line for line in list(self.lines)) >= count:
+                return
+            if self.proc.poll() is not None:
+                self._reader.join(1.0)
+                raise RuntimeError(f"{self.name} exited with code {self.proc.returncode}:\n" + "\n".join(self.lines))
+            time.sleep(0.05)
+        raise TimeoutError(f"{self.name} did not print {text!r} within {timeout_s} s:\n" + "\n".join(self.lines))
+
+    def kill(self) -> None:
+        """SIGKILL, as a crash would."""
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait()
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGTERM)
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+            except ProcessLookupError:
+                pass
+        self._reader.join(2.0)
+        if self._log:
+            self._log.close()
+            self._log = None
+        return self.proc.returncode
+
+
+class ProcessGroup:
+    """Children started in order, stopped in reverse order; a context manager."""
+
+    def __init__(self, log_dir: Path | None = None):
+        self.children: list[Child] = []
+        self.log_dir = log_dir
+        if log_dir:
+            log_dir.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, argv: Sequence[str], ready: str | None = None, ready_count: int = 1,
+              timeout_s: float = 60.0, env: dict[str, str] | None = None) -> Child:
+        child = Child(name, argv, env, self.log_dir / f"{name}.log" if self.log_dir else None)
+        self.children.append(child)
+        if ready:
+            child.wait_for(ready, timeout_s, ready_count)
+        return child
+
+    def stop(self) -> None:
+        for child in reversed(self.children):
+            child.stop()
+        self.children.clear()
+
+    def __enter__(self) -> ProcessGroup:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop()
+
+
+def start_router(group: ProcessGroup, endpoint: str) -> Child:
+    return group.start("router", tendril_command("router", "--listen", endpoint), ready="ready", timeout_s=30)
+
+
+def start_sim(group: ProcessGroup, endpoint: str, robots: Sequence[str], scenario: str = "planar",
+              link_args: Sequence[str] = (), name: str = "sim", timeout_s: float = 120.0) -> Child:
+    if not robots:
+        raise InputError("start_sim needs at least one robot id")
+    argv = tendril_command("sim", "--connect", endpoint, "--scenario", scenario, *link_args)
+    for robot in robots:
+        argv += ["--robot", robot]
+    return group.start(name, argv, ready="tendril sim ready", ready_count=len(robots), timeout_s=timeout_s)

@@ -1,0 +1,201 @@
+"""The learner's side of the wire: send commands, await their replies, retransmit the lost.
+
+A command is retransmitted unchanged (same run and seq) until its camera reply
+arrives, so loss on the link costs time, never a second move: the robot
+applies each (run, seq) at most once and answers a duplicate with the reply
+it sent the first time. Replies are matched to commands by (run, seq), so many
+commands (of one robot or of several clients sharing a session) can be in
+flight at once.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import uuid
+from concurrent.futures import Future
+from dataclasses import dataclass
+from functools import partial
+
+import cv2
+import numpy as np
+import zenoh
+from pydantic import ValidationError
+
+from .errors import InputError
+from .link import Scheduler
+from .wire import (
+    DEFAULT_ROBOT_ID,
+    Command,
+    ErrorReply,
+    LinkChange,
+    LinkSettings,
+    Op,
+    ReplyMeta,
+    RobotInfo,
+    parse_state_message,
+    robot_keys,
+)
+
+
+class CommandFailed(RuntimeError):
+    """The robot answered the command with an error (it was malformed or out of range)."""
+
+
+class NoReply(TimeoutError):
+    """No reply came for a command, nor for any of its retransmissions."""
+
+
+@dataclass(frozen=True)
+class StepReply:
+    """The robot's answer to one command: its outcome and the tip camera's PNG."""
+
+    meta: ReplyMeta
+    png: bytes
+
+    def image(self) -> np.ndarray:
+        """The camera image as an (H, W, 3) uint8 RGB array."""
+        bgr = cv2.imdecode(np.frombuffer(self.png, np.uint8), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError("camera payload is not a decodable image")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+@dataclass
+class _Pending:
+    payload: bytes
+    future: Future[StepReply]
+    sends_left: int
+
+
+class RobotClient:
+    """Commands to one robot over an open session, each retried until answered.
+
+    ``retransmit_s`` should exceed the round trip (for the gateway profile,
+    2 x 1.3 s plus jitter: about 3 s); a command is sent at most ``attempts``
+    times before its future fails with NoReply. Give a fresh ``run`` (the
+    default) per learning run; a restarted learner that reuses its run must go
+    on from a ``first_seq`` beyond those it used, or it gets the old replies.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        robot: str = DEFAULT_ROBOT_ID,
+        *,
+        run: str | None = None,
+        first_seq: int = 0,
+        retransmit_s: float = 1.0,
+        attempts: int = 5,
+    ) -> None:
+        if retransmit_s <= 0 or attempts < 1:
+            raise InputError("retransmit_s must be positive and attempts at least 1")
+        self.session = session
+        self.keys = robot_keys(robot)
+        self.run = run or uuid.uuid4().hex
+        self.retransmit_s = retransmit_s
+        self.attempts = attempts
+        self._seqs = itertools.count(first_seq)
+        self._pending: dict[int, _Pending] = {}
+        self._lock = threading.Lock()
+        self._timers = Scheduler(name=f"retransmit-{robot}")
+        self._commands = session.declare_publisher(self.keys.cmd, encoding=zenoh.Encoding.APPLICATION_JSON,
+                                                   congestion_control=zenoh.CongestionControl.BLOCK)
+        self._subscribers = [
+            session.declare_subscriber(self.keys.camera, self._on_camera),
+            session.declare_subscriber(self.keys.state, self._on_state),
+        ]
+
+    def submit(self, op: Op, *, action: int | None = None, state: int | None = None) -> Future[StepReply]:
+        """Send a command with the next seq; the future gives its StepReply (or CommandFailed, NoReply)."""
+        command = Command(run=self.run, seq=next(self._seqs), op=op, action=action, state=state)
+        with self._lock:
+            self._pending[command.seq] = _Pending(command.to_json(), Future(), self.attempts)
+            future = self._pending[command.seq].future
+        self._transmit(command.seq)
+        return future
+
+    def reset(self, state: int) -> StepReply:
+        return self.submit("reset", state=state).result()
+
+    def step(self, action: int) -> StepReply:
+        return self.submit("step", action=action).result()
+
+    def goto(self, state: int) -> StepReply:
+        return self.submit("goto", state=state).result()
+
+    def info(self, timeout_s: float = 5.0) -> RobotInfo:
+        """The robot's RobotInfo (scenario, lattice, link, current state)."""
+        return RobotInfo.model_validate_json(self._query(self.keys.info, None, timeout_s))
+
+    def link(self, change: LinkChange | None = None, timeout_s: float = 5.0) -> LinkSettings:
+        """The robot's link settings, after applying ``change`` if given (InputError if refused)."""
+        payload = change.to_json() if change is not None else None
+        return LinkSettings.model_validate_json(self._query(self.keys.link, payload, timeout_s))
+
+    def close(self) -> None:
+        """Stop listening; commands still waiting fail with NoReply."""
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        self._commands.undeclare()
+        self._timers.close()
+        with self._lock:
+            waiting, self._pending = list(self._pending.values()), {}
+        for pending in waiting:
+            pending.future.set_exception(NoReply("the client was closed"))
+
+    def __enter__(self) -> RobotClient:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def _transmit(self, seq: int) -> None:
+        """Send (again) unless answered; when no attempts are left, fail the future."""
+        with self._lock:
+            pending = self._pending.get(seq)
+            if pending is None:
+                return
+            pending.sends_left -= 1
+            if pending.sends_left < 0:
+                del self._pending[seq]
+        if pending.sends_left < 0:
+            pending.future.set_exception(
+                NoReply(f"no reply from {self.keys.robot} to seq {seq} after {self.attempts} sends")
+            )
+            return
+        self._commands.put(pending.payload)
+        self._timers.call_later(self.retransmit_s, partial(self._transmit, seq))
+
+    def _take(self, run: str | None, seq: int | None) -> _Pending | None:
+        """The command a reply answers, if it is ours and still waiting (duplicates find none)."""
+        if run != self.run or seq is None:
+            return None
+        with self._lock:
+            return self._pending.pop(seq, None)
+
+    def _on_camera(self, sample: zenoh.Sample) -> None:
+        meta = _read_meta(sample.attachment.to_bytes() if sample.attachment is not None else b"")
+        if isinstance(meta, ReplyMeta) and (pending := self._take(meta.run, meta.seq)):
+            pending.future.set_result(StepReply(meta, sample.payload.to_bytes()))
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        # valid outcomes are taken from the camera, which carries the image too
+        message = _read_meta(sample.payload.to_bytes())
+        if isinstance(message, ErrorReply) and (pending := self._take(message.run, message.seq)):
+            pending.future.set_exception(CommandFailed(message.error))
+
+    def _query(self, key: str, payload: bytes | None, timeout_s: float) -> bytes:
+        for reply in self.session.get(key, payload=payload, timeout=timeout_s):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+            raise InputError(reply.err.payload.to_string())
+        raise NoReply(f"no answer on {key} within {timeout_s} s")
+
+
+def _read_meta(data: bytes) -> ReplyMeta | ErrorReply | None:
+    """A state message, or None for anything unreadable (not every publisher is a robot)."""
+    try:
+        return parse_state_message(data)
+    except (ValueError, ValidationError, TypeError):
+        return None

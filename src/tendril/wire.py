@@ -1,0 +1,286 @@
+"""The wire contract between a robot and its learner (docs/protocol.md).
+
+Both sides import this module, so it holds everything they must agree on: the
+key expressions, the JSON messages, the size limit and the link profiles. It
+depends on pydantic only (not on zenoh), so the contract can be used and
+tested without a network.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, ValidationError, model_validator
+
+from .core.scenario import Scenario
+from .errors import InputError
+
+DEFAULT_ROBOT_ID = "tendril-1"
+DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+KEY_ROOT = "tendril"
+
+# A command is a few dozen bytes; anything far larger is garbage or an attack
+# and is refused before it is parsed.
+MAX_COMMAND_BYTES = 4096
+
+# A reordered message waits one more delay_ms, and at least this long, so that
+# reordering still shows on a link whose delay is (near) zero.
+REORDER_MIN_HOLD_MS = 1.0
+
+# One chunk of a key expression: no '/', and none of Zenoh's wildcard or
+# reserved characters ('*', '$', '#', '?'), so a robot id never widens a key.
+ROBOT_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+Op = Literal["reset", "step", "goto"]
+Reason = Literal["limit", "virtual", "collision"]
+
+
+def check_robot_id(robot: str) -> str:
+    """The robot id itself, or InputError when it cannot be one chunk of a key expression."""
+    if not ROBOT_ID_PATTERN.fullmatch(robot):
+        raise InputError(
+            f"robot id {robot!r} is not allowed: use 1 to 64 letters, digits, '_', '.' or '-',"
+            " starting with a letter or digit"
+        )
+    return robot
+
+
+@dataclass(frozen=True)
+class RobotKeys:
+    """The key expressions of one robot."""
+
+    robot: str
+    cmd: str  # learner -> robot: Command JSON
+    camera: str  # robot -> learner: PNG, ReplyMeta JSON as attachment
+    state: str  # robot -> learner: ReplyMeta or ErrorReply JSON
+    info: str  # queryable: RobotInfo JSON
+    link: str  # put LinkChange JSON, or query it (with a LinkChange payload to change it)
+
+
+def robot_keys(robot: str = DEFAULT_ROBOT_ID) -> RobotKeys:
+    base = f"{KEY_ROOT}/{check_robot_id(robot)}"
+    return RobotKeys(robot, f"{base}/cmd", f"{base}/camera", f"{base}/state", f"{base}/info", f"{base}/link")
+
+
+class _Message(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    def to_json(self) -> bytes:
+        """Compact JSON; fields that are None appear as null."""
+        return self.model_dump_json().encode()
+
+
+class Command(_Message):
+    """learner -> robot on ``tendril/<robot>/cmd``; (run, seq) names it uniquely."""
+
+    run: StrictStr = Field(min_length=1, max_length=128)
+    seq: StrictInt = Field(ge=0, le=2**63 - 1)
+    op: Op
+    action: StrictInt | None = Field(None, description="0-based action index (step only)")
+    state: StrictInt | None = Field(None, description="0-based state index (reset and goto only)")
+
+    def to_json(self) -> bytes:
+        # only the field its op takes: 'action' for step, 'state' for reset and goto
+        return self.model_dump_json(exclude_none=True).encode()
+
+    @model_validator(mode="after")
+    def _fields_match_op(self) -> Command:
+        if self.op == "step":
+            if self.action is None or self.state is not None:
+                raise ValueError("op 'step' takes 'action' and no 'state'")
+        elif self.state is None or self.action is not None:
+            raise ValueError(f"op {self.op!r} takes 'state' and no 'action'")
+        return self
+
+
+class ReplyMeta(_Message):
+    """robot -> learner: the outcome of one command, on ``state`` and as the camera attachment."""
+
+    run: str
+    seq: int
+    state: int = Field(description="the robot's state after the command")
+    valid: bool
+    reason: Reason | None = Field(description="why the command was refused; null when valid")
+    stamp: float = Field(description="robot wall time (Unix seconds) when the command was applied")
+
+    @model_validator(mode="after")
+    def _reason_iff_invalid(self) -> ReplyMeta:
+        if self.valid != (self.reason is None):
+            raise ValueError("reason must be null exactly when valid is true")
+        return self
+
+
+class ErrorReply(_Message):
+    """robot -> learner on ``state``: a command that could not be read or is out of range."""
+
+    run: str | None = Field(None, description="the command's run, if it could be read")
+    seq: int | None = Field(None, description="the command's seq, if it could be read")
+    state: int = Field(description="the robot's current state (unchanged)")
+    error: str
+    stamp: float
+
+
+def parse_state_message(data: bytes) -> ReplyMeta | ErrorReply:
+    """Decode a message from ``tendril/<robot>/state`` (or a camera attachment)."""
+    obj = json.loads(data)
+    return ErrorReply.model_validate(obj) if "error" in obj else ReplyMeta.model_validate(obj)
+
+
+class LinkSettings(_Message):
+    """The emulated link between learner and robot, applied in both directions.
+
+    One-way delay is normal with mean ``delay_ms`` and standard deviation
+    ``jitter_ms`` (cut at 0); a message is lost with probability ``loss``, sent
+    twice with probability ``duplicate`` (each copy with its own delay) and,
+    with probability ``reorder``, held back by one more ``delay_ms`` (at least
+    REORDER_MIN_HOLD_MS) so that later messages overtake it.
+    """
+
+    profile: str = Field("none", description="the named profile these values started from")
+    delay_ms: float = Field(0.0, ge=0.0, le=600_000.0)
+    jitter_ms: float = Field(0.0, ge=0.0, le=60_000.0)
+    loss: float = Field(0.0, ge=0.0, le=1.0)
+    duplicate: float = Field(0.0, ge=0.0, le=1.0)
+    reorder: float = Field(0.0, ge=0.0, le=1.0)
+
+    @property
+    def is_perfect(self) -> bool:
+        """True when messages pass at once and unchanged (the link can call straight through)."""
+        return not (self.delay_ms or self.jitter_ms or self.loss or self.duplicate or self.reorder)
+
+
+LINK_PROFILES: dict[str, LinkSettings] = {
+    "none": LinkSettings(profile="none"),
+    # a switched LAN: about a millisecond, no loss
+    "lan": LinkSettings(profile="lan", delay_ms=1.0, jitter_ms=0.2),
+    # Earth to the Deep Space Gateway in lunar orbit: ~1.3 s light time one way;
+    # jitter and loss are our assumptions (docs/protocol.md), no figures are published
+    "gateway": LinkSettings(
+        profile="gateway", delay_ms=1300.0, jitter_ms=20.0, loss=0.01, duplicate=0.001, reorder=0.001
+    ),
+    # the gateway's impairments, time-scaled for tests: short delay, exaggerated faults
+    "gateway-fast": LinkSettings(
+        profile="gateway-fast", delay_ms=40.0, jitter_ms=20.0, loss=0.05, duplicate=0.05, reorder=0.05
+    ),
+}
+
+
+class LinkChange(_Message):
+    """A change of the link: start from ``profile`` (or the current settings) and override fields."""
+
+    profile: str | None = None
+    delay_ms: float | None = None
+    jitter_ms: float | None = None
+    loss: float | None = None
+    duplicate: float | None = None
+    reorder: float | None = None
+
+    def apply(self, current: LinkSettings) -> LinkSettings:
+        """The new settings; InputError names an unknown profile or a bad value."""
+        if self.profile is None:
+            base = current
+        elif self.profile in LINK_PROFILES:
+            base = LINK_PROFILES[self.profile]
+        else:
+            raise InputError(f"unknown link profile {self.profile!r}; known: {', '.join(LINK_PROFILES)}")
+        fields = self.model_dump(exclude_none=True, exclude={"profile"})
+        try:
+            return LinkSettings.model_validate(base.model_dump() | fields)
+        except ValidationError as exc:
+            raise InputError(f"bad link settings: {describe_briefly(exc)}") from None
+
+
+def link_settings(profile: str = "none", **overrides: float | None) -> LinkSettings:
+    """A named profile with some fields overridden (None leaves a field as the profile has it)."""
+    try:
+        change = LinkChange(profile=profile, **overrides)
+    except ValidationError as exc:
+        raise InputError(f"bad link settings: {describe_briefly(exc)}") from None
+    return change.apply(LINK_PROFILES["none"])
+
+
+def parse_link_change(data: bytes) -> LinkChange:
+    """Decode a link change sent to ``tendril/<robot>/link``; InputError says what is wrong."""
+    try:
+        return LinkChange.model_validate_json(data)
+    except ValidationError as exc:
+        raise InputError(f"bad link change: {describe_briefly(exc)}") from None
+
+
+class RobotInfo(_Message):
+    """The answer of the ``tendril/<robot>/info`` queryable."""
+
+    robot: str
+    version: str
+    scenario: Scenario
+    lattice: dict = Field(description="Lattice.describe(): DoFs, state and action names")
+    link: LinkSettings
+    state: int = Field(description="the robot's current state")
+    max_command_bytes: int
+
+
+def describe_briefly(exc: ValidationError) -> str:
+    """A pydantic error on one line: 'field: message; field: message'."""
+    parts = []
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err["loc"])
+        parts.append(f"{where}: {err['msg']}" if where else err["msg"])
+    return "; ".join(parts)
+
+
+# --- the learner's job plane: the gateway hands runs to a learner -------------
+
+LEARNER_JOBS_KEY = f"{KEY_ROOT}/learner/jobs"  # queryable: a TrainJob in, an acknowledgement out
+RUN_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$"
+
+
+def run_status_key(run_id: str) -> str:
+    """Where a learner puts the RunStatus of a run ("*" for all runs)."""
+    return f"{KEY_ROOT}/learner/runs/{run_id}/status"
+
+
+def run_cancel_key(run_id: str) -> str:
+    """A put here cancels the run ("*" to listen for every run)."""
+    return f"{KEY_ROOT}/learner/runs/{run_id}/cancel"
+
+
+class TrainJob(_Message):
+    """A training run for a learner (the gateway's POST /runs, on the wire)."""
+
+    run_id: str = Field(pattern=RUN_ID_PATTERN)
+    scenario: str = Field(min_length=1, description="a built-in scenario name")
+    robots: list[str] = Field(min_length=1, max_length=64)
+    iterations: int = Field(ge=1, le=10_000_000)
+    seed: int = Field(0, ge=0)
+    executions: int = Field(1, ge=1, le=10_000)
+    theta0: tuple[float, float, float] | None = Field(None, description="warm start: the stored policy's theta")
+    warm_start_from: str | None = Field(None, description="the id of the policy theta0 came from")
+
+    @model_validator(mode="after")
+    def _valid_robots(self) -> TrainJob:
+        for robot in self.robots:
+            check_robot_id(robot)
+        return self
+
+
+class RunStatus(_Message):
+    """A learner's report on a run, on ``run_status_key(run_id)``."""
+
+    run_id: str
+    status: Literal["running", "succeeded", "failed", "cancelled"]
+    iteration: int = Field(ge=0, description="iterations done, over all executions")
+    total: int = Field(ge=0)
+    policy_id: int | None = Field(None, description="the gateway's id of the stored policy, on success")
+    error: str | None = None
+
+
+def parse_train_job(data: bytes) -> TrainJob:
+    """Decode a job; InputError says what is wrong."""
+    try:
+        return TrainJob.model_validate_json(data)
+    except (ValidationError, InputError) as exc:
+        detail = describe_briefly(exc) if isinstance(exc, ValidationError) else str(exc)
+        raise InputError(f"bad training job: {detail}") from None
