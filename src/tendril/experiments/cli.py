@@ -8,6 +8,8 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+import numpy as np
+
 from ..errors import InputError
 from ..files import load_feature_table, load_scenario, write_json
 
@@ -24,28 +26,52 @@ def planar(
     scenario: str = typer.Option("planar", "--scenario", help="scenario name or file"),
     runs_per_state: int = typer.Option(10, "--runs-per-state", min=1, help="runs from each start state"),
     iterations: int = typer.Option(None, "--iterations", min=1, help="override the scenario's iterations"),
+    connect: str = typer.Option(None, "--connect", help="use the robots of this running router"),
+    robots: int = typer.Option(15, "--robots", min=1, max=64, help="robots (parallel executions) to start"),
+    robot: list[str] = typer.Option(None, "--robot", help="with --connect: the running robots' ids"),
 ) -> None:
-    """Table I: 10 runs from each of the 15 start states, 1500 iterations each; the mean policy."""
-    from ..core.feature_table import FeatureTableEnv
+    """Table I: 10 runs from each of the 15 start states, 1500 iterations each; the mean policy.
+
+    With --features, learns offline on that feature table; otherwise through the
+    real pipeline (router, robot service, learner as separate processes).
+    """
     from .report import print_beside_paper
-    from .table_protocol import run_table_protocol
+    from .table_protocol import TableResult, mean_policy_percent, protocol_starts
 
     console = Console()
     sc = load_scenario(scenario)
     lattice = sc.lattice()
+    steps = iterations or sc.learning.iterations
     if features is None:
-        raise InputError("pass --features FILE (a feature table, e.g. from `tendril snapshot`)")
+        from .pipeline import pipeline_session, records_policies, records_theta, run_remote
+
+        ids = list(robot) if connect and robot else [f"planar-{k}" for k in range(robots)]
+        starts = protocol_starts(lattice, runs_per_state).tolist()
+        with pipeline_session(scenario, ids, connect, log_dir=out / "logs") as session, progress_bar(console) as bar:
+            task = bar.add_task(f"{len(starts)} runs on {len(ids)} robots over Zenoh", total=len(starts) * steps)
+            records = run_remote(session, sc, ids, starts, seed, steps, f"planar-{seed}",
+                                 progress=lambda done, total: bar.update(task, completed=done))
+        final, history = records_theta(records)
+        result = TableResult(lattice, mean_policy_percent(lattice, records_policies(sc, records)), final, history, seed)
+        _write_table(out, result, lattice, console, print_beside_paper)
+        return
+    from ..core.feature_table import FeatureTableEnv
+    from .table_protocol import run_table_protocol
+
     table = load_feature_table(features)
     try:
         env = FeatureTableEnv(lattice, table, sc.virtual_state_indices())
     except ValueError as exc:
         raise InputError(f"feature table {features} does not fit scenario {sc.name!r}: {exc}") from None
-    steps = iterations or sc.learning.iterations
     runs = runs_per_state * lattice.n_states
     with progress_bar(console) as bar:
         task = bar.add_task(f"{runs} runs in lock-step", total=steps)
         result = run_table_protocol(lattice, env, sc.learning, seed, runs_per_state, steps,
                                     progress=lambda t: bar.update(task, completed=t) if t % 50 == 0 or t == steps else None)
+    _write_table(out, result, lattice, console, print_beside_paper)
+
+
+def _write_table(out: Path, result, lattice, console: Console, print_beside_paper) -> None:
     write_json(out / "table.json", result.table_json())
     write_json(out / "theta.json", result.theta_json())
     if lattice.n_states == 15 and lattice.n_actions == 6:
@@ -53,5 +79,91 @@ def planar(
     console.print(f"wrote {out / 'table.json'} and {out / 'theta.json'}")
 
 
+def spatial(
+    out: Path = typer.Option(..., "--out", help="folder for theta.json and fig4_spatial_theta.png"),
+    seed: int = typer.Option(0, "--seed"),
+    runs: int = typer.Option(5, "--runs", min=1, help="executions from random start states"),
+    iterations: int = typer.Option(None, "--iterations", min=1, help="override the scenario's 2000"),
+    scenario: str = typer.Option("spatial", "--scenario"),
+    connect: str = typer.Option(None, "--connect", help="use the robots of this running router"),
+    robot: list[str] = typer.Option(None, "--robot", help="with --connect: the running robots' ids"),
+) -> None:
+    """Fig. 4: theta against iteration on the 135-state lattice, mean and spread over 5 runs."""
+    from .convergence import plot_convergence, summary
+    from .pipeline import pipeline_session, records_theta, run_remote
+    from ..learner.train import default_start
+
+    console = Console()
+    sc = load_scenario(scenario)
+    steps = iterations or sc.learning.iterations
+    n_states = sc.lattice().n_states
+    starts = [default_start(seed, k, n_states) for k in range(runs)]
+    ids = list(robot) if connect and robot else [f"spatial-{k}" for k in range(runs)]
+    with pipeline_session(scenario, ids, connect, log_dir=out / "logs") as session, progress_bar(console) as bar:
+        task = bar.add_task(f"{runs} runs on {len(ids)} robots over Zenoh", total=runs * steps)
+        records = run_remote(session, sc, ids, starts, seed, steps, f"spatial-{seed}",
+                             progress=lambda done, total: bar.update(task, completed=done))
+    final, history = records_theta(records)
+    write_json(out / "theta.json", {"scenario": sc.name, "seed": seed, "starts": starts, "beta": sc.learning.beta,
+                                    **summary(history)})
+    plot_convergence(history, out / "fig4_spatial_theta.png",
+                     f"{sc.lattice().n_states} states: theta over {runs} runs (alpha {sc.learning.alpha:g}, "
+                     f"beta {sc.learning.beta:g})")
+    console.print(f"final theta, mean over runs: {np.round(final.mean(axis=0), 3).tolist()}")
+    console.print(f"wrote {out / 'theta.json'} and {out / 'fig4_spatial_theta.png'}")
+
+
+def sweep(name: str, out: Path, seed: int, samples: int, iterations: int | None, scenario: str,
+          connect: str | None, robot: list[str] | None) -> None:
+    from .convergence import SWEEPS, plot_sweep, summary, with_learning
+    from .pipeline import pipeline_session, records_theta, run_remote
+    from ..learner.train import default_start
+
+    console = Console()
+    base = load_scenario(scenario)
+    steps = iterations or base.learning.iterations
+    n_states = base.lattice().n_states
+    starts = [default_start(seed, k, n_states) for k in range(samples)]
+    ids = list(robot) if connect and robot else [f"sweep-{k}" for k in range(samples)]
+    plan = SWEEPS[name]
+    results, data = {}, {}
+    with pipeline_session(scenario, ids, connect, log_dir=out / "logs") as session, progress_bar(console) as bar:
+        task = bar.add_task(f"{name} sweep, {samples} samples per value", total=len(plan["values"]) * samples * steps)
+        for i, value in enumerate(plan["values"]):
+            sc = with_learning(base, **plan["fixed"], **{name: value})
+            done_before = i * samples * steps
+            records = run_remote(session, sc, ids, starts, seed, steps, f"sweep-{name}-{value:g}-{seed}",
+                                 progress=lambda done, total: bar.update(task, completed=done_before + done))
+            results[value] = records_theta(records)[1]
+            data[f"{value:g}"] = summary(results[value])
+    fixed = ", ".join(f"{k} {v:g}" for k, v in plan["fixed"].items())
+    figure = out / f"fig_sweep_{name}.png"
+    write_json(out / f"sweep_{name}.json", {"scenario": base.name, "seed": seed, "samples": samples,
+                                           "fixed": plan["fixed"], "values": data})
+    plot_sweep(name, results, figure, f"Impact of the learning rate {name} on convergence ({fixed})")
+    console.print(f"wrote {out / f'sweep_{name}.json'} and {figure}")
+
+
+def sweep_command(name: str):
+    def command(
+        out: Path = typer.Option(..., "--out"),
+        seed: int = typer.Option(0, "--seed"),
+        samples: int = typer.Option(10, "--samples", min=1, help="runs per value"),
+        iterations: int = typer.Option(None, "--iterations", min=1),
+        scenario: str = typer.Option("spatial", "--scenario"),
+        connect: str = typer.Option(None, "--connect"),
+        robot: list[str] = typer.Option(None, "--robot"),
+    ) -> None:
+        sweep(name, out, seed, samples, iterations, scenario, connect, robot)
+
+    other = "beta 0.2" if name == "alpha" else "alpha 0.1"
+    figure = "Fig. 5" if name == "alpha" else "Fig. 6"
+    command.__doc__ = f"{figure}: theta against iteration for each {name} ({other}), {10} samples each."
+    return command
+
+
 def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
     experiment_app.command("planar")(planar)
+    experiment_app.command("spatial")(spatial)
+    experiment_app.command("sweep-alpha")(sweep_command("alpha"))
+    experiment_app.command("sweep-beta")(sweep_command("beta"))

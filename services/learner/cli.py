@@ -1,0 +1,72 @@
+"""`tendril train` (one run against running robots) and `tendril learner` (the job service)."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import typer
+
+from tendril.errors import InputError
+
+
+def configure_logging(verbose: bool = False) -> None:
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+
+
+def train(
+    robot: list[str] = typer.Option(["tendril-1"], "--robot", help="robot id; repeat for several robots"),
+    scenario: str = typer.Option("planar", "--scenario", help="scenario name or file (the robot's)"),
+    iterations: int = typer.Option(None, "--iterations", min=1, help="iterations per execution (scenario's by default)"),
+    seed: int = typer.Option(0, "--seed"),
+    run: str = typer.Option(None, "--run", help="run id; the same id resumes an interrupted run"),
+    executions: int = typer.Option(1, "--executions", min=1, help="independent executions, spread over the robots"),
+    start_state: list[int] = typer.Option(None, "--start-state", help="0-based start state per execution"),
+    connect: str = typer.Option(None, "--connect", help="Zenoh router endpoint (TENDRIL_ROUTER_ENDPOINT)"),
+    runs_dir: Path = typer.Option(Path(".tendril/runs"), "--runs-dir", help="checkpoints live here"),
+    warm_start: Path = typer.Option(None, "--warm-start", help="start theta from this policy file"),
+    checkpoint_s: float = typer.Option(1.0, "--checkpoint-s", min=0.01, help="seconds between checkpoints"),
+    out: Path = typer.Option(..., "--out", help="write the policy file here (JSON)"),
+    verbose: bool = typer.Option(False, "--verbose", "-v"),
+) -> None:
+    """Train a search policy against running robot services (`tendril sim`)."""
+    from rich.console import Console
+
+    from tendril.experiments.cli import progress_bar
+    from tendril.files import load_scenario, write_json
+    from tendril.policy_file import PolicyFile
+    from tendril.settings import load_settings
+    from tendril.zenoh_config import open_session
+
+    from .train import train as run_training
+
+    configure_logging(verbose)
+    settings = load_settings(router_endpoint=connect)
+    sc = load_scenario(scenario)
+    theta0, warm_from = None, None
+    if warm_start is not None:
+        try:
+            warm = PolicyFile.model_validate_json(warm_start.read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"--warm-start {warm_start}: not a readable policy file ({exc})") from None
+        theta0, warm_from = warm.theta, warm.provenance.run_id
+    steps = iterations or sc.learning.iterations
+    console = Console(stderr=True)
+    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s)
+    try:
+        with progress_bar(console) as bar:
+            task = bar.add_task(f"training {executions} execution(s) on {len(robot)} robot(s)", total=steps * executions)
+            policy = run_training(session, sc, list(robot), iterations=steps, seed=seed, executions=executions,
+                                  run_id=run, starts=list(start_state or []) or None, runs_dir=runs_dir, theta0=theta0,
+                                  warm_start_from=warm_from, checkpoint_s=checkpoint_s,
+                                  progress=lambda done, total: bar.update(task, completed=done))
+    finally:
+        session.close()
+    write_json(out, json.loads(policy.model_dump_json()))
+    console.print(f"theta = {[round(t, 4) for t in policy.theta]}; wrote {out}")
+
+
+def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+    app.command("train")(train)

@@ -1,0 +1,157 @@
+"""Algorithm 1 against a robot over Zenoh: one execution, tolerant of delay, loss and restarts.
+
+The agent (core/qac.py) decides; this module only carries its actions to the
+robot and the robot's images back. What makes the result independent of the
+link:
+- every command is retransmitted until answered, and the robot applies each
+  (run, seq) at most once, so loss and duplicates cost time, never a move;
+- replies are matched by (run, seq); stale, duplicated and reordered ones are
+  dropped by the client;
+- the agent's random numbers come from its own stream, consumed once per
+  action, so timing never changes what it draws;
+- after any interruption (the robot restarted, the learner resumed from a
+  checkpoint) the robot is first sent to the agent's state, and the pending
+  action is sent again under a fresh command id: transitions are
+  deterministic, so the agent observes the same outcome, once.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import zenoh
+
+from tendril.core.features import image_features
+from tendril.core.qac import QAC, execution_rng
+from tendril.core.scenario import Scenario, Segmentation
+from tendril.errors import InputError
+from tendril.robot_client import CommandFailed, NoReply, RobotClient, StepReply
+from tendril.wire import LinkSettings
+
+log = logging.getLogger("tendril.learner")
+
+
+def retransmit_after(link: LinkSettings, render_s: float = 0.05) -> float:
+    """A retransmission timeout from the link: the round trip, four jitters and the robot's work."""
+    return 2 * link.delay_ms / 1000 + 4 * link.jitter_ms / 1000 + render_s + 0.05
+
+
+@functools.lru_cache(maxsize=4096)
+def png_features(png: bytes, segmentation: Segmentation) -> tuple[float, float]:
+    """Eq. 7 of a camera PNG; a static scene sends the same bytes again, so decoding once is enough."""
+    bgr = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError("camera payload is not a decodable image")
+    return image_features(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), segmentation)
+
+
+class Cancelled(Exception):
+    """The run was cancelled while this execution was under way."""
+
+
+@dataclass
+class ExecutionSpec:
+    """One execution of a run: its index (its random stream) and start state."""
+
+    index: int
+    start_state: int
+
+
+class RemoteExecution:
+    """One execution driven through a RobotClient; ``agent`` and ``history`` are its progress."""
+
+    def __init__(self, session, robot: str, scenario: Scenario, seed: int, spec: ExecutionSpec, run_id: str,
+                 incarnation: int, link: LinkSettings, iterations: int, theta0=None,
+                 saved: dict | None = None, stop: threading.Event | None = None, attempts: int = 4):
+        self.scenario, self.spec, self.seed, self.iterations = scenario, spec, seed, iterations
+        self.learning = scenario.learning.model_copy(update={"iterations": iterations})
+        self.lattice = scenario.lattice()
+        self.robot = robot
+        self.theta0 = theta0
+        self.stop = stop or threading.Event()
+        # A fresh command id space per incarnation: replies to commands sent
+        # before a restart can never be mistaken for answers to new ones.
+        self.client = RobotClient(session, robot, run=f"{run_id}.e{spec.index}.i{incarnation}",
+                                  retransmit_s=retransmit_after(link), attempts=attempts)
+        self.agent: QAC | None = None
+        self.history: list[list[float]] = []
+        self.snapshot: dict | None = None  # the latest consistent to_dict(), taken by the owning thread
+        self.snapshot_at = 0.0
+        if saved is not None:
+            self.agent = QAC.from_dict(self.lattice, self.learning, saved["agent"])
+            self.history = saved["history"]
+
+    def to_dict(self) -> dict:
+        return {"index": self.spec.index, "start_state": self.spec.start_state, "robot": self.robot,
+                "agent": self.agent.to_dict() if self.agent else None, "history": list(self.history),
+                "done": self.done}
+
+    @property
+    def done(self) -> bool:
+        return self.agent is not None and self.agent.done
+
+    def run(self, on_step=None) -> QAC:
+        """Run to the end (or until ``stop``); ``on_step(self)`` after each iteration."""
+        if self.agent is None:
+            self._start()
+        else:
+            self._command("goto", state=self.agent.state)  # resume: the robot may be anywhere
+        while not self.agent.done:
+            if self.stop.is_set():
+                raise Cancelled(self.spec.index)
+            reply = self._command("step", action=self.agent.action)
+            i_avg, s_obj = self._features(reply)
+            self.agent.observe(reply.meta.state, reply.meta.valid, i_avg, s_obj)
+            self.history.append(self.agent.theta.tolist())
+            if on_step is not None:
+                on_step(self)
+        return self.agent
+
+    def close(self) -> None:
+        self.client.close()
+
+    def _start(self) -> None:
+        reply = self._command("reset", state=self.spec.start_state)
+        i_avg, s_obj = self._features(reply)
+        self.agent = QAC.start(self.lattice, self.learning, execution_rng(self.seed, self.spec.index),
+                               self.spec.start_state, i_avg, s_obj, theta0=self.theta0)
+        self.history = [self.agent.theta.tolist()]
+
+    def _features(self, reply: StepReply) -> tuple[float, float]:
+        return png_features(reply.png, self.scenario.segmentation)
+
+    def _command(self, op: str, **fields) -> StepReply:
+        """Send until answered; when the robot stops answering, wait for it and resynchronise."""
+        while True:
+            try:
+                return self.client.submit(op, **fields).result()
+            except NoReply:
+                self._wait_for_robot()
+                if op == "step":  # the robot may have restarted anywhere: put it back first
+                    self._command("goto", state=self.agent.state)
+            except CommandFailed as exc:
+                raise RuntimeError(f"robot {self.robot} refused {op} {fields}: {exc}") from None
+
+    def _wait_for_robot(self) -> None:
+        log.warning("robot %s is not answering; waiting for it to come back", self.robot)
+        while not self.stop.is_set():
+            try:
+                self.client.info(timeout_s=1.0)
+                log.warning("robot %s is back; resynchronising at state %s", self.robot,
+                            None if self.agent is None else self.agent.state)
+                return
+            except (NoReply, InputError, zenoh.ZError):  # not back yet
+                time.sleep(0.5)
+        raise Cancelled(self.spec.index)
+
+
+def final_arrays(executions: list[RemoteExecution]) -> tuple[np.ndarray, np.ndarray]:
+    thetas = np.stack([e.agent.theta for e in executions])
+    ws = np.stack([e.agent.w for e in executions])
+    return thetas, ws

@@ -1,0 +1,180 @@
+"""A training run: many executions spread over the robots at hand, checkpointed as they go.
+
+Each robot has a worker thread that takes the next unfinished execution, so K
+robots keep K commands in flight and a slow link's latency overlaps. The run
+directory holds everything needed to resume after SIGKILL:
+
+    <dir>/config.json        what the run is (checked again on resume)
+    <dir>/incarnation.json   bumped at every start: fresh command ids
+    <dir>/done-<k>.json      execution k, finished (written once)
+    <dir>/live.json          the executions under way (rewritten about every second)
+
+All writes are atomic (write, then rename), so a kill leaves old or new files, never half.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from tendril.core.qac import QAC
+from tendril.core.scenario import Scenario
+from tendril.errors import InputError
+from tendril.files import write_json
+from tendril.wire import LinkSettings
+
+from .remote import Cancelled, ExecutionSpec, RemoteExecution
+
+log = logging.getLogger("tendril.learner")
+
+
+class RunConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    run_id: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.-]+$")
+    scenario: Scenario
+    seed: int
+    iterations: int = Field(ge=1)
+    starts: list[int] = Field(min_length=1, description="start state of execution k")
+    theta0: tuple[float, float, float] | None = None
+    warm_start_from: str | None = None
+
+
+class RemoteRun:
+    def __init__(self, session, config: RunConfig, robots: list[str], run_dir: Path, link: LinkSettings,
+                 progress: Callable[[int, int], None] | None = None, checkpoint_s: float = 1.0):
+        self.session, self.config, self.robots, self.dir, self.link = session, config, robots, run_dir, link
+        self.progress, self.checkpoint_s = progress, checkpoint_s
+        self.stop = threading.Event()
+        self._lock = threading.Lock()
+        self._live: dict[int, RemoteExecution] = {}
+        self._done: dict[int, dict] = {}
+        self._write_lock = threading.Lock()
+        self._errors: list[BaseException] = []
+        self._prepare()
+
+    @property
+    def total_iterations(self) -> int:
+        return self.config.iterations * len(self.config.starts)
+
+    def completed_iterations(self) -> int:
+        with self._lock:
+            live = sum(e.agent.iteration for e in self._live.values() if e.agent is not None)
+            return live + self.config.iterations * len(self._done)
+
+    def run(self) -> list[dict]:
+        """Run every execution to its end; the finished executions, in index order."""
+        todo: queue.Queue[int] = queue.Queue()
+        saved_live = self._read_live()
+        for k in range(len(self.config.starts)):
+            if k not in self._done:
+                todo.put(k)
+        writer = threading.Thread(target=self._checkpoint_loop, name="learner-checkpoint", daemon=True)
+        writer.start()
+        workers = [threading.Thread(target=self._work, args=(robot, todo, saved_live), name=f"learner-{robot}",
+                                    daemon=True) for robot in self.robots]
+        for w in workers:
+            w.start()
+        for w in workers:
+            while w.is_alive():
+                w.join(0.2)
+                if self._errors:
+                    self.stop.set()
+        finished = not self.stop.is_set()
+        self.stop.set()
+        writer.join()
+        if self._errors:
+            raise self._errors[0]
+        if not finished:
+            raise Cancelled(self.config.run_id)
+        return [self._done[k] for k in range(len(self.config.starts))]
+
+    def cancel(self) -> None:
+        self.stop.set()
+
+    def _work(self, robot: str, todo: queue.Queue[int], saved_live: dict[int, dict]) -> None:
+        while not self.stop.is_set():
+            try:
+                k = todo.get_nowait()
+            except queue.Empty:
+                return
+            spec = ExecutionSpec(k, self.config.starts[k])
+            execution = RemoteExecution(self.session, robot, self.config.scenario, self.config.seed, spec,
+                                        self.config.run_id, self.incarnation, self.link, self.config.iterations,
+                                        self.config.theta0, saved_live.get(k), self.stop)
+            with self._lock:
+                self._live[k] = execution
+            execution.snapshot = saved_live.get(k)
+            try:
+                agent = execution.run(on_step=self._on_step)
+                self._finish(k, execution, agent)
+            except Cancelled:
+                return
+            except BaseException as exc:  # surfaced by run(); the checkpoint keeps the progress
+                log.error("execution %d on %s failed: %s", k, robot, exc)
+                self._errors.append(exc)
+                return
+            finally:
+                execution.close()
+
+    def _on_step(self, execution: RemoteExecution) -> None:
+        # Snapshots are taken here, by the thread that owns the agent, so none is half-updated.
+        now = time.monotonic()
+        if now - execution.snapshot_at >= self.checkpoint_s:
+            execution.snapshot, execution.snapshot_at = execution.to_dict(), now
+        if self.progress is not None:
+            self.progress(self.completed_iterations(), self.total_iterations)
+
+    def _checkpoint_loop(self) -> None:
+        while not self.stop.wait(self.checkpoint_s):
+            self._write_live()
+
+    def _finish(self, k: int, execution: RemoteExecution, agent: QAC) -> None:
+        record = execution.to_dict()
+        write_json(self.dir / f"done-{k}.json", record)
+        with self._lock:
+            self._done[k] = record
+            del self._live[k]
+        if self.progress is not None:
+            self.progress(self.completed_iterations(), self.total_iterations)
+
+    def _write_live(self) -> None:
+        with self._lock:
+            records = {str(k): e.snapshot for k, e in self._live.items() if e.snapshot is not None}
+        with self._write_lock:
+            write_json(self.dir / "live.json", records)
+
+    def _read_live(self) -> dict[int, dict]:
+        path = self.dir / "live.json"
+        if not path.exists():
+            return {}
+        return {int(k): v for k, v in json.loads(path.read_text()).items() if v.get("agent")}
+
+    def _prepare(self) -> None:
+        """Create the run directory, or check it belongs to this very run and load what is done."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        config_path = self.dir / "config.json"
+        mine = json.loads(self.config.model_dump_json())
+        if config_path.exists():
+            theirs = json.loads(config_path.read_text())
+            if theirs != mine:
+                changed = sorted(k for k in mine if mine.get(k) != theirs.get(k))
+                raise InputError(f"run {self.config.run_id!r} exists in {self.dir} with other settings "
+                                 f"({', '.join(changed)}); use another --run or the same settings")
+            log.info("resuming run %s from %s", self.config.run_id, self.dir)
+        else:
+            write_json(config_path, mine)
+        incarnation_path = self.dir / "incarnation.json"
+        previous = json.loads(incarnation_path.read_text())["incarnation"] if incarnation_path.exists() else -1
+        self.incarnation = previous + 1
+        write_json(incarnation_path, {"incarnation": self.incarnation})
+        for path in self.dir.glob("done-*.json"):
+            record = json.loads(path.read_text())
+            self._done[int(record["index"])] = record

@@ -1,0 +1,177 @@
+"""`tendril learner`: takes training jobs over Zenoh, runs them, reports, saves the policies.
+
+A job arrives as a query on ``tendril/learner/jobs`` (the reply acknowledges
+it, so the sender knows a learner has it). Progress and the outcome are put on
+``tendril/learner/runs/<run>/status``; a put on ``.../cancel`` stops the run.
+The policy is written to the learner's runs folder and, when a gateway is
+configured, uploaded to it (retried; the gateway deduplicates by checksum).
+Runs survive a learner restart: an unfinished job is resumed from its
+checkpoint when the learner starts again.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from tendril.errors import InputError
+from tendril.files import load_scenario, write_json
+from tendril.policy_file import PolicyFile
+from tendril.wire import (
+    LEARNER_JOBS_KEY,
+    RunStatus,
+    TrainJob,
+    parse_train_job,
+    run_cancel_key,
+    run_status_key,
+)
+
+from .remote import Cancelled
+from .train import train
+
+log = logging.getLogger("tendril.learner")
+STATUS_EVERY_S = 0.5
+
+
+class PolicyUploader:
+    """POST /policies with the write token, retried with back-off until the gateway acknowledges."""
+
+    def __init__(self, api_url: str | None, token: str | None, attempts: int = 30):
+        self.api_url, self.token, self.attempts = api_url, token, attempts
+
+    def upload(self, policy: PolicyFile) -> int | None:
+        if not self.api_url:
+            return None
+        body = policy.model_dump_json()
+        headers = {"Authorization": f"Bearer {self.token}", "Content-Type": "application/json"}
+        delay = 0.2
+        for attempt in range(self.attempts):
+            try:
+                response = httpx.post(f"{self.api_url.rstrip('/')}/policies", content=body, headers=headers, timeout=10)
+                if response.status_code < 300:
+                    return int(response.json()["id"])
+                if response.status_code < 500:
+                    raise RuntimeError(f"the gateway refused the policy: {response.status_code} {response.text[:300]}")
+            except httpx.HTTPError as exc:
+                log.warning("gateway at %s unreachable (%s); retrying", self.api_url, exc)
+            time.sleep(delay)
+            delay = min(delay * 2, 5.0)
+        raise RuntimeError(f"the gateway at {self.api_url} did not take the policy after {self.attempts} attempts")
+
+
+class LearnerService:
+    def __init__(self, session, runs_dir: Path, uploader: PolicyUploader):
+        self.session, self.runs_dir, self.uploader = session, runs_dir, uploader
+        self._runs: dict[str, object] = {}
+        self._lock = threading.Lock()
+        self._jobs = session.declare_queryable(LEARNER_JOBS_KEY, self._on_job)
+        self._cancels = session.declare_subscriber(run_cancel_key("*"), self._on_cancel)
+        self._threads: list[threading.Thread] = []
+        self._resume_unfinished()
+
+    def close(self) -> None:
+        with self._lock:
+            runs = list(self._runs.values())
+        for run in runs:
+            run.cancel()
+        for thread in self._threads:
+            thread.join(10)
+        self._jobs.undeclare()
+        self._cancels.undeclare()
+
+    def _on_job(self, query) -> None:
+        try:
+            job = parse_train_job(query.payload.to_bytes() if query.payload is not None else b"")
+            load_scenario(job.scenario)
+        except InputError as exc:
+            query.reply_err(json.dumps({"error": str(exc)}))
+            return
+        with self._lock:
+            known = job.run_id in self._runs
+        if not known:
+            self._start(job)
+        query.reply(LEARNER_JOBS_KEY, json.dumps({"accepted": job.run_id}))
+
+    def _on_cancel(self, sample) -> None:
+        run_id = str(sample.key_expr).split("/")[-2]
+        with self._lock:
+            run = self._runs.get(run_id)
+        if run is not None:
+            log.warning("run %s cancelled", run_id)
+            run.cancel()
+
+    def _start(self, job: TrainJob) -> None:
+        write_json(self.runs_dir / job.run_id / "job.json", json.loads(job.model_dump_json()))
+        thread = threading.Thread(target=self._run, args=(job,), name=f"job-{job.run_id}", daemon=True)
+        with self._lock:
+            self._runs[job.run_id] = _Placeholder()
+        self._threads.append(thread)
+        thread.start()
+
+    def _run(self, job: TrainJob) -> None:
+        publisher = self.session.declare_publisher(run_status_key(job.run_id))
+        last = [0.0]
+
+        def status(state: str, iteration: int, total: int, **extra) -> None:
+            message = RunStatus(run_id=job.run_id, status=state, iteration=iteration, total=total, **extra)
+            publisher.put(message.to_json())
+
+        def progress(done: int, total: int) -> None:
+            if time.monotonic() - last[0] >= STATUS_EVERY_S or done == total:
+                last[0] = time.monotonic()
+                status("running", done, total)
+
+        def keep(run) -> None:
+            with self._lock:
+                placeholder = self._runs.get(job.run_id)
+                self._runs[job.run_id] = run
+            if isinstance(placeholder, _Placeholder) and placeholder.cancelled:
+                run.cancel()
+
+        total = job.iterations * job.executions
+        try:
+            scenario = load_scenario(job.scenario)
+            policy = train(self.session, scenario, job.robots, iterations=job.iterations, seed=job.seed,
+                           executions=job.executions, run_id=job.run_id, runs_dir=self.runs_dir,
+                           theta0=None if job.theta0 is None else np.asarray(job.theta0),
+                           warm_start_from=job.warm_start_from, progress=progress, on_run=keep)
+            write_json(self.runs_dir / job.run_id / "policy.json", json.loads(policy.model_dump_json()))
+            policy_id = self.uploader.upload(policy)
+            status("succeeded", total, total, policy_id=policy_id)
+            log.warning("run %s finished: theta %s, policy %s", job.run_id, np.round(policy.theta, 3).tolist(),
+                        policy_id)
+        except Cancelled:
+            status("cancelled", 0, total)
+        except Exception as exc:  # reported to whoever started the run, and logged
+            log.error("run %s failed: %s", job.run_id, exc)
+            status("failed", 0, total, error=str(exc))
+        finally:
+            publisher.undeclare()
+            with self._lock:
+                self._runs.pop(job.run_id, None)
+            (self.runs_dir / job.run_id / "job.json").unlink(missing_ok=True)
+
+    def _resume_unfinished(self) -> None:
+        for path in sorted(self.runs_dir.glob("*/job.json")):
+            try:
+                job = TrainJob.model_validate_json(path.read_text())
+            except ValueError:
+                log.error("ignoring unreadable job file %s", path)
+                continue
+            log.warning("resuming run %s after a restart", job.run_id)
+            self._start(job)
+
+
+class _Placeholder:
+    """Stands for a run between its acceptance and its RemoteRun; remembers an early cancel."""
+
+    cancelled = False
+
+    def cancel(self) -> None:
+        self.cancelled = True

@@ -1,0 +1,66 @@
+"""Running an experiment through the real pipeline: router, robot service and learner as processes.
+
+Unless ``connect`` names a running router, the router and a robot service
+with one robot per parallel lane are started here, as separate processes, and
+stopped at the end. The learner runs in this process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from ..core.features import FeatureMemory
+from ..core.qac import policy_table
+from ..core.scenario import Scenario
+from ..processes import ProcessGroup, free_port, start_router, start_sim
+from ..zenoh_config import open_session
+
+
+@contextlib.contextmanager
+def pipeline_session(scenario_ref: str, robots: list[str], connect: str | None = None,
+                     link_args: tuple[str, ...] = (), log_dir: Path | None = None) -> Iterator:
+    """A learner's Zenoh session with ``robots`` being served, started here unless ``connect``."""
+    with contextlib.ExitStack() as stack:
+        if connect is None:
+            group = stack.enter_context(ProcessGroup(log_dir))
+            connect = f"tcp/127.0.0.1:{free_port()}"
+            start_router(group, connect)
+            start_sim(group, connect, robots, scenario_ref, link_args)
+        session = open_session("client", connect=[connect], connect_timeout_s=10.0)
+        stack.callback(session.close)
+        yield session
+
+
+def run_remote(session, scenario: Scenario, robots: list[str], starts: list[int], seed: int, iterations: int,
+               run_id: str, runs_dir: Path | None = None, theta0=None,
+               progress: Callable[[int, int], None] | None = None) -> list[dict]:
+    """Executions ``k`` (start ``starts[k]``, stream (seed, k)) over the robots; their final records."""
+    from ..learner.run import RemoteRun, RunConfig
+    from ..learner.train import check_robots
+
+    link = check_robots(session, robots, scenario)
+    config = RunConfig(run_id=run_id, scenario=scenario, seed=seed, iterations=iterations, starts=starts,
+                       theta0=theta0)
+    with contextlib.ExitStack() as stack:
+        if runs_dir is None:
+            runs_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="tendril-")))
+        return RemoteRun(session, config, robots, runs_dir / run_id, link, progress).run()
+
+
+def records_policies(scenario: Scenario, records: list[dict]) -> np.ndarray:
+    """Each execution's final policy, (N, n_states, n_actions)."""
+    lattice = scenario.lattice()
+    return np.stack([policy_table(lattice, FeatureMemory.from_dict(r["agent"]["memory"]),
+                                  np.asarray(r["agent"]["theta"])) for r in records])
+
+
+def records_theta(records: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """Final thetas (N, 3) and theta histories (T + 1, N, 3)."""
+    final = np.array([r["agent"]["theta"] for r in records])
+    history = np.stack([np.asarray(r["history"]) for r in records], axis=1)
+    return final, history
