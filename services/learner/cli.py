@@ -42,7 +42,10 @@ def train(
 
     from .train import train as run_training
 
+    from tendril.link import favour_latency
+
     configure_logging(verbose)
+    favour_latency()
     settings = load_settings(router_endpoint=connect)
     sc = load_scenario(scenario)
     theta0, warm_from = None, None
@@ -68,5 +71,36 @@ def train(
     console.print(f"theta = {[round(t, 4) for t in policy.theta]}; wrote {out}")
 
 
+def learner(
+    connect: str = typer.Option(None, "--connect", help="Zenoh router endpoint (TENDRIL_ROUTER_ENDPOINT)"),
+    runs_dir: Path = typer.Option(None, "--runs-dir", help="checkpoints and results (TENDRIL_RUNS_DIR)"),
+    api_url: str = typer.Option(None, "--api-url", help="gateway to upload policies to (TENDRIL_API_URL)"),
+    verbose: bool = typer.Option(False, "--verbose", "-v"),
+) -> None:
+    """Serve training jobs sent over Zenoh (by the gateway) until SIGINT or SIGTERM."""
+    from tendril.link import favour_latency
+    from tendril.processes import wait_for_stop_signal
+    from tendril.settings import load_settings
+    from tendril.wire import LEARNER_JOBS_KEY
+    from tendril.zenoh_config import open_session
+
+    from .service import LearnerService, PolicyUploader
+
+    configure_logging(verbose)
+    favour_latency()
+    settings = load_settings(router_endpoint=connect, runs_dir=None if runs_dir is None else str(runs_dir),
+                             api_url=api_url)
+    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s)
+    service = LearnerService(session, Path(settings.runs_dir), PolicyUploader(settings.api_url, settings.api_token))
+    target = f", uploading to {settings.api_url}" if settings.api_url else ""
+    print(f"tendril learner ready: jobs on {LEARNER_JOBS_KEY} via {settings.router_endpoint}{target}", flush=True)
+    try:
+        wait_for_stop_signal()
+    finally:
+        service.close()
+        session.close()
+
+
 def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
     app.command("train")(train)
+    app.command("learner")(learner)

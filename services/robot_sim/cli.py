@@ -6,8 +6,6 @@ stays fast.
 
 from __future__ import annotations
 
-import signal
-import threading
 from pathlib import Path
 from typing import Annotated, NoReturn
 
@@ -15,6 +13,7 @@ import typer
 from rich.console import Console
 
 from tendril.files import load_scenario
+from tendril.processes import wait_for_stop_signal
 from tendril.settings import load_settings
 from tendril.wire import LINK_PROFILES
 
@@ -119,14 +118,6 @@ def snapshot(
         f"snapshot of {model.name}: {len(table['states'])} states, {seeing} see the goal,"
         f" {len(table['blocked'])} moves blocked -> {out / 'features.json'}, {out / 'mosaic.png'}"
     )
-
-
-def wait_for_stop_signal() -> None:
-    """Block until SIGINT or SIGTERM; either ends the command cleanly."""
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    stop.wait()
 
 
 def fail(message: str) -> NoReturn:

@@ -39,10 +39,11 @@ def write_snapshot(scenario: Scenario, out_dir: Path) -> dict:
 
 
 def feature_table(scene: TendrilScene, images: list[np.ndarray]) -> FeatureTable:
-    """Features of every state's picture, and every move a physical obstacle blocks.
+    """Features of every state's picture, and every move an obstacle blocks.
 
-    Virtual obstacles are left out of ``blocked``: the learner is told the
-    forbidden states separately (``FeatureTableEnv(forbidden_states=...)``).
+    ``blocked`` holds the moves refused for a collision and those refused by a
+    virtual obstacle (a forbidden state or region), so that the table alone
+    replays the scene's transitions offline.
     """
     lattice = scene.lattice
     features = [image_features(image, scene.scenario.segmentation) for image in images]
@@ -50,8 +51,8 @@ def feature_table(scene: TendrilScene, images: list[np.ndarray]) -> FeatureTable
         (state, action)
         for state in range(lattice.n_states)
         for action in range(lattice.n_actions)
-        if (target := int(lattice.neighbours[state, action])) != OFF_LATTICE
-        and scene.check_transition(state, target) == "collision"
+        if (target := int(lattice.neighbours[state, action])) not in (OFF_LATTICE, state)
+        and scene.check_transition(state, target) is not None
     ]
     return FeatureTable(
         states=lattice.state_names,

@@ -23,15 +23,49 @@ def builtin_scenarios() -> list[str]:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A built-in scenario by name (``planar``, ``spatial``, ...) or a JSON file."""
-    text = str(name_or_path)
-    if text in builtin_scenarios():
-        source = resources.files("tendril.scenarios").joinpath(f"{text}.json")
-        return parse_model(Scenario, source.read_text(), f"built-in scenario {text!r}")
-    path = Path(text)
-    if not path.exists():
-        raise InputError(f"no scenario {text!r}: not a built-in ({', '.join(builtin_scenarios())}) nor a file")
-    return parse_model(Scenario, _read(path), f"scenario file {path}")
+    """A built-in scenario by name (``planar``, ``spatial``, ...) or a JSON file.
+
+    A file may start from another scenario with ``"extends": "<name or file>"``
+    and give only what differs: objects merge field by field, lists replace.
+    """
+    what, data = _scenario_data(str(name_or_path), depth=0)
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise InputError(f"{what} is invalid:\n{describe_validation_error(exc)}") from None
+
+
+def _scenario_data(ref: str, depth: int) -> tuple[str, dict]:
+    if depth > 8:
+        raise InputError(f"scenario {ref!r}: 'extends' nests more than 8 deep (a cycle?)")
+    if ref in builtin_scenarios():
+        what, text = f"built-in scenario {ref!r}", resources.files("tendril.scenarios").joinpath(f"{ref}.json").read_text()
+    else:
+        path = Path(ref)
+        if not path.exists():
+            raise InputError(f"no scenario {ref!r}: not a built-in ({', '.join(builtin_scenarios())}) nor a file")
+        what, text = f"scenario file {path}", _read(path)
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{what} is not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{what} must hold a JSON object")
+    base = data.pop("extends", None)
+    if base is None:
+        return what, data
+    if not isinstance(base, str):
+        raise InputError(f"{what}: 'extends' must name a scenario")
+    if not Path(base).is_absolute() and base not in builtin_scenarios() and ref not in builtin_scenarios():
+        base = str(Path(ref).parent / base)
+    return what, _merge(_scenario_data(base, depth + 1)[1], data)
+
+
+def _merge(base: dict, override: dict) -> dict:
+    merged = dict(base)
+    for key, value in override.items():
+        merged[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return merged
 
 
 def load_feature_table(path: str | Path) -> FeatureTable:

@@ -22,6 +22,14 @@ from pathlib import Path
 from .errors import InputError
 
 
+def wait_for_stop_signal() -> None:
+    """Block until SIGINT or SIGTERM; either ends a service command cleanly."""
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    stop.wait()
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -29,6 +29,11 @@ class Settings(BaseSettings):
     scenario: str = "planar"
     seed: int | None = None
 
+    # the learner: where it keeps checkpoints, and the gateway it uploads policies to
+    runs_dir: str = ".tendril/runs"
+    api_url: str | None = None
+    api_token: str | None = None
+
     link_profile: str = "none"
     delay_ms: float | None = None
     jitter_ms: float | None = None

@@ -23,7 +23,9 @@ def test_snapshot_writes_a_table_the_learner_accepts(tmp_path, planar_scene, pla
     lattice = scenario.lattice()
     blocked = {(s, lattice.action_names[a], lattice.state_names[lattice.neighbours[s, a]]) for s, a in table.blocked}
     assert (7, "right", "S9") in blocked and (8, "left", "S8") in blocked  # both ways through the box
-    assert all(target != "S3" for *_, target in blocked)  # virtual moves are not "blocked"
+    into_s3 = {(s, a) for s in range(lattice.n_states) for a in range(lattice.n_actions)
+               if lattice.neighbours[s, a] == 2 and s != 2}
+    assert into_s3 <= set(table.blocked)  # moves into a forbidden state are blocked too
     mosaic = cv2.imread(str(tmp_path / "mosaic.png"))
     assert mosaic is not None and mosaic.shape[1] > mosaic.shape[0] > 300
 

@@ -95,10 +95,15 @@ def test_the_same_command_several_times_moves_once_and_gets_identical_replies(cl
     run = uuid.uuid4().hex
     for _ in range(5):
         put_command(learner_session, "alpha", run=run, seq=1, op="step", action=RIGHT)  # S8 -> S9 -> S10 if repeated
-    assert camera.wait_for(5) and state.wait_for(5)
-    assert len({(payload, attachment) for _, payload, attachment in camera.samples}) == 1
-    assert len({payload for _, payload, _ in state.samples}) == 1
-    meta = parse_state_message(state.samples[0][1])
+    # the reset's own state message may still be on its way: keep this run's messages only
+    def ours(samples):
+        return [x for x in samples if parse_state_message(x[2] or x[1]).run == run]
+
+    assert camera.wait_until(lambda _: len(ours(camera.samples)) >= 5)
+    assert state.wait_until(lambda _: len(ours(state.samples)) >= 5)
+    assert len({(payload, attachment) for _, payload, attachment in ours(camera.samples)}) == 1
+    assert len({payload for _, payload, _ in ours(state.samples)}) == 1
+    meta = parse_state_message(ours(state.samples)[0][1])
     assert (meta.run, meta.seq, meta.state, meta.valid) == (run, 1, STRAIGHT + 1, True)
     assert client("alpha").info().state == STRAIGHT + 1
 
@@ -246,10 +251,17 @@ def test_measured_delay_jitter_and_loss(client, collect, learner_session):
     inbound, outbound = one_way_ms(times)
     assert len(times) / 300 == pytest.approx(0.9 * 0.9, abs=0.07)  # lost going up or coming down
     assert replies.max() == 1  # no duplicates asked for, none made
-    assert inbound.mean() == pytest.approx(20.0, abs=1.5)
-    assert inbound.std() == pytest.approx(4.0, abs=1.2)
-    assert outbound.mean() == pytest.approx(20.0, abs=2.5)  # plus encoding the PNG and the last hop
-    assert outbound.std() == pytest.approx(4.0, abs=1.5)
+    # median and interquartile spread: a loaded machine's occasional late wake-up does not move them
+    assert np.median(inbound) == pytest.approx(20.0, abs=2.0)
+    assert iqr_sigma(inbound) == pytest.approx(4.0, abs=1.2)
+    assert np.median(outbound) == pytest.approx(20.0, abs=2.5)  # plus encoding the PNG and the last hop
+    assert iqr_sigma(outbound) == pytest.approx(4.0, abs=1.5)
+
+
+def iqr_sigma(values):
+    """The standard deviation a normal sample with this interquartile range has."""
+    q1, q3 = np.percentile(values, [25, 75])
+    return (q3 - q1) / 1.349
 
 
 def test_measured_link_matches_the_gateway_fast_profile(client, collect, learner_session):

@@ -162,7 +162,49 @@ def sweep_command(name: str):
     return command
 
 
+def obstacles(
+    out: Path = typer.Option(..., "--out", help="folder for obstacles.json"),
+    seed: int = typer.Option(0, "--seed"),
+    runs: int = typer.Option(10, "--runs", min=1, help="executions per scenario, from random start states"),
+    scenario: list[str] = typer.Option(None, "--scenario", help="obstacle scenarios (default: the four shipped)"),
+) -> None:
+    """Virtual and physical obstacles: the learned policy avoids blocked moves and still finds the goal."""
+    from ..core.feature_table import FeatureTableEnv
+    from ..learner.train import default_start
+    from ..robot_sim.scene import TendrilScene
+    from ..robot_sim.snapshot import feature_table
+    from .obstacles import OBSTACLE_SCENARIOS, obstacle_report
+    from .pipeline import pipeline_session, records_run_policy, run_remote
+
+    console = Console()
+    refs = list(scenario or OBSTACLE_SCENARIOS)
+    report = {}
+    for ref in refs:
+        sc = load_scenario(ref)
+        lattice = sc.lattice()
+        with TendrilScene(sc) as scene:  # the scene's truth, which the learner never sees
+            images = []
+            for s in range(lattice.n_states):
+                scene.set_state(s)
+                images.append(scene.render())
+            truth = FeatureTableEnv(lattice, feature_table(scene, images), sc.virtual_state_indices())
+        forbidden = set(sc.virtual_state_indices())
+        allowed = [s for s in range(lattice.n_states) if s not in forbidden]
+        starts = [allowed[default_start(seed, k, len(allowed))] for k in range(runs)]
+        ids = [f"{sc.name}-{k}" for k in range(min(runs, 10))]
+        steps = sc.learning.iterations
+        with pipeline_session(ref, ids, log_dir=out / "logs" / sc.name) as session, progress_bar(console) as bar:
+            task = bar.add_task(f"{sc.name}: {runs} runs", total=runs * steps)
+            records = run_remote(session, sc, ids, starts, seed, steps, f"{sc.name}-{seed}",
+                                 progress=lambda done, total: bar.update(task, completed=done))
+        report[sc.name] = {"runs": runs, "iterations": steps, **obstacle_report(truth, records_run_policy(sc, records)[None])}
+        console.print(f"{sc.name}: {report[sc.name]}")
+    write_json(out / "obstacles.json", report)
+    console.print(f"wrote {out / 'obstacles.json'}")
+
+
 def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+    experiment_app.command("obstacles")(obstacles)
     experiment_app.command("planar")(planar)
     experiment_app.command("spatial")(spatial)
     experiment_app.command("sweep-alpha")(sweep_command("alpha"))

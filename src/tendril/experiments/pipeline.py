@@ -64,3 +64,12 @@ def records_theta(records: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     final = np.array([r["agent"]["theta"] for r in records])
     history = np.stack([np.asarray(r["history"]) for r in records], axis=1)
     return final, history
+
+
+def records_run_policy(scenario: Scenario, records: list[dict]) -> np.ndarray:
+    """The policy the run stores: mean theta over what all its executions observed, (n_states, n_actions)."""
+    from ..policy_file import merged_memory
+
+    memories = [FeatureMemory.from_dict(r["agent"]["memory"]) for r in records]
+    theta = np.mean([r["agent"]["theta"] for r in records], axis=0)
+    return policy_table(scenario.lattice(), merged_memory(memories), theta)

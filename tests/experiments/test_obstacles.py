@@ -1,0 +1,32 @@
+"""Obstacles restrict the learned policy (offline on features rendered by the real scene)."""
+
+import numpy as np
+import pytest
+
+from tendril.core.feature_table import FeatureTableEnv
+from tendril.core.vectorized import train_vectorized
+from tendril.experiments.obstacles import obstacle_report, run_policy
+from tendril.files import load_scenario
+from tendril.robot_sim.scene import TendrilScene
+from tendril.robot_sim.snapshot import feature_table
+
+SCENARIOS = ("planar-virtual", "planar-obstacle")
+
+
+@pytest.mark.parametrize("path", SCENARIOS)
+def test_policy_avoids_blocked_moves_and_still_finds_the_goal(path):
+    scenario = load_scenario(path)
+    with TendrilScene(scenario) as scene:
+        images = []
+        for s in range(scene.lattice.n_states):
+            scene.set_state(s)
+            images.append(scene.render())
+        table = feature_table(scene, images)
+    lattice = scenario.lattice()
+    env = FeatureTableEnv(lattice, table, scenario.virtual_state_indices())
+    starts = [s for s in range(lattice.n_states) if s not in scenario.virtual_state_indices()]
+    result = train_vectorized(lattice, env, scenario.learning, 0, np.repeat(starts, 2))
+    report = obstacle_report(env, run_policy(lattice, result)[None])
+    assert report["blocked_moves"] > 0
+    assert report["blocked_probability_max"] < 0.01
+    assert report["reach_goal_rate"] > 0.95

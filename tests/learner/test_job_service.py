@@ -1,0 +1,73 @@
+"""`tendril learner` takes jobs over Zenoh, reports progress, and saves the policy."""
+
+import json
+import threading
+import time
+
+import pytest
+
+from tendril.policy_file import PolicyFile
+from tendril.processes import ProcessGroup, tendril_command
+from tendril.wire import LEARNER_JOBS_KEY, RunStatus, TrainJob, run_cancel_key, run_status_key
+
+
+@pytest.fixture()
+def learner(endpoint, tmp_path):
+    with ProcessGroup(tmp_path / "logs") as group:
+        group.start("learner", tendril_command("learner", "--connect", endpoint, "--runs-dir", str(tmp_path / "runs")),
+                    ready="tendril learner ready")
+        yield tmp_path / "runs"
+
+
+def submit(session, payload: bytes) -> list:
+    return list(session.get(LEARNER_JOBS_KEY, payload=payload, timeout=5.0))
+
+
+def watch(session, run_id):
+    seen, done = [], threading.Event()
+
+    def on_status(sample):
+        status = RunStatus.model_validate_json(sample.payload.to_bytes())
+        seen.append(status)
+        if status.status != "running":
+            done.set()
+
+    return seen, done, session.declare_subscriber(run_status_key(run_id), on_status)
+
+
+def test_a_job_runs_to_a_policy_with_progress(session, learner):
+    job = TrainJob(run_id="job-1", scenario="planar", robots=["clear-1"], iterations=400, seed=2, executions=2)
+    seen, done, sub = watch(session, job.run_id)
+    replies = submit(session, job.to_json())
+    assert json.loads(replies[0].ok.payload.to_bytes()) == {"accepted": "job-1"}
+    assert done.wait(60)
+    sub.undeclare()
+    assert seen[-1].status == "succeeded" and seen[-1].iteration == seen[-1].total == 800
+    assert any(s.status == "running" for s in seen)
+    policy = PolicyFile.model_validate_json((learner / "job-1" / "policy.json").read_text())
+    assert policy.provenance.run_id == "job-1" and policy.provenance.executions == 2
+
+
+def test_bad_jobs_are_refused_and_the_learner_keeps_serving(session, learner):
+    for payload in (b"", b"{", b'{"run_id": "x"}', TrainJob(run_id="y", scenario="nope", robots=["a"],
+                                                              iterations=1).to_json()):
+        replies = submit(session, payload)
+        assert replies and replies[0].err is not None
+        assert "error" in json.loads(replies[0].err.payload.to_bytes())
+    job = TrainJob(run_id="job-2", scenario="planar", robots=["clear-2"], iterations=50)
+    seen, done, sub = watch(session, job.run_id)
+    assert submit(session, job.to_json())[0].ok is not None
+    assert done.wait(60) and seen[-1].status == "succeeded"
+    sub.undeclare()
+
+
+def test_a_run_can_be_cancelled(session, learner):
+    job = TrainJob(run_id="job-3", scenario="planar", robots=["clear-1"], iterations=100_000)
+    seen, done, sub = watch(session, job.run_id)
+    submit(session, job.to_json())
+    while not seen:
+        time.sleep(0.05)
+    session.put(run_cancel_key(job.run_id), b"")
+    assert done.wait(30)
+    sub.undeclare()
+    assert seen[-1].status == "cancelled"
