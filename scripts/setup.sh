@@ -35,6 +35,14 @@ if command -v apt-get >/dev/null && [ "${TENDRIL_SKIP_VULKAN:-0}" != 1 ] && need
   install_vulkan_driver
 fi
 
+# The browser test drives Debian's Chromium (a test tool's own browser download fails offline).
+if [ "${1:-}" = "--tests" ] && [ ! -x /usr/bin/chromium ] && command -v apt-get >/dev/null; then
+  echo "setup: installing Chromium for the browser test"
+  sudo=""; [ "$(id -u)" = 0 ] || sudo="sudo"
+  $sudo apt-get update -qq
+  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+fi
+
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv"

@@ -37,9 +37,10 @@ from tendril.wire import LinkSettings
 log = logging.getLogger("tendril.learner")
 
 
-def retransmit_after(link: LinkSettings, render_s: float = 0.05) -> float:
-    """A retransmission timeout from the link: the round trip, four jitters and the robot's work."""
-    return 2 * link.delay_ms / 1000 + 4 * link.jitter_ms / 1000 + render_s + 0.05
+def retransmit_after(link: LinkSettings, work_s: float = 0.25) -> float:
+    """A retransmission timeout from the link: the round trip, four jitters, and room for the
+    robot's work on a busy machine (a retransmission too early costs only a duplicate)."""
+    return 2 * link.delay_ms / 1000 + 4 * link.jitter_ms / 1000 + work_s
 
 
 @functools.lru_cache(maxsize=4096)

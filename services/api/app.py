@@ -1,0 +1,54 @@
+"""The API gateway: a FastAPI app over the policy registry, built by create_app."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+
+from tendril import __version__
+
+from .dispatch import DispatcherFactory
+from .errors import install_error_handlers
+from .limits import BodySizeLimit
+from .routers import aliases, health, policies, runs, web
+from .settings import ApiSettings, load_api_settings
+from .storage import open_registry
+
+log = logging.getLogger("tendril.api")
+
+
+def create_app(settings: ApiSettings | None = None, dispatcher: DispatcherFactory | None = None) -> FastAPI:
+    """The app over the registry at settings.db_path(); ``dispatcher`` builds the RunDispatcher
+    from the registry (without one, POST /runs answers 503).
+
+    The database is opened when the app starts (ASGI lifespan) and closed when it
+    stops, so one app can be started and stopped more than once.
+    """
+    settings = settings or load_api_settings()
+    if not settings.writes_open:
+        log.warning("no TENDRIL_API_TOKEN: the registry is read-only until one is set")
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        registry = open_registry(settings.db_path())
+        learner = dispatcher(registry) if dispatcher is not None else None
+        app.state.registry, app.state.dispatcher = registry, learner
+        try:
+            yield
+        finally:
+            if learner is not None:
+                learner.close()
+            registry.close()
+
+    app = FastAPI(title="Tendril policy registry", version=__version__, lifespan=lifespan,
+                  description="Stores the search policies learned by Tendril's learners and serves them for reuse. "
+                              "See docs/api.md.")
+    app.state.settings = settings
+    install_error_handlers(app)
+    for module in (health, policies, aliases, runs, web):
+        app.include_router(module.router)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.api_max_body_bytes)
+    return app

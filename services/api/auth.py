@@ -1,0 +1,42 @@
+"""Bearer-token checks: every write needs TENDRIL_API_TOKEN; reads only when configured so."""
+
+from __future__ import annotations
+
+import hmac
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from .settings import ApiSettings
+
+bearer = HTTPBearer(auto_error=False, description="the gateway's TENDRIL_API_TOKEN")
+
+
+def _check_token(settings: ApiSettings, credentials: HTTPAuthorizationCredentials | None, what: str) -> None:
+    token = settings.api_token
+    if token is None:
+        if settings.api_insecure:
+            return
+        # A server that was given no token refuses rather than accepting anyone:
+        # an operator who forgot the token finds out at the first write, not after an intrusion.
+        raise HTTPException(503, f"{what} are disabled: the gateway has no TENDRIL_API_TOKEN "
+                                 "(set one, or TENDRIL_API_INSECURE=true for local use only)")
+    if credentials is None:
+        raise HTTPException(401, f"{what} need the header 'Authorization: Bearer <token>'",
+                            headers={"WWW-Authenticate": "Bearer"})
+    if not hmac.compare_digest(credentials.credentials.encode(), token.get_secret_value().encode()):
+        raise HTTPException(403, "the bearer token is wrong")
+
+
+Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+
+
+async def require_write(request: Request, credentials: Credentials) -> None:
+    _check_token(request.app.state.settings, credentials, "writes")
+
+
+async def require_read(request: Request, credentials: Credentials) -> None:
+    settings: ApiSettings = request.app.state.settings
+    if settings.api_read_token_required:
+        _check_token(settings, credentials, "reads")

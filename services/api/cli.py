@@ -1,0 +1,28 @@
+"""`tendril api`: serve the policy registry over HTTP (uvicorn, one worker)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+
+def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+    app.command(help="Serve the policy registry (REST API and web page) until SIGINT or SIGTERM.")(api)
+
+
+def api(
+    host: Annotated[str | None, typer.Option(help="address to listen on; default TENDRIL_API_HOST, 127.0.0.1")] = None,
+    port: Annotated[int | None, typer.Option(help="port; default TENDRIL_API_PORT or 8000")] = None,
+) -> None:
+    import uvicorn
+
+    from .app import create_app
+    from .settings import load_api_settings
+    from .storage import open_registry
+
+    settings = load_api_settings(api_host=host, api_port=port)
+    open_registry(settings.db_path()).close()  # a bad TENDRIL_DB is a clean error here, not a startup traceback
+    # One worker: the registry keeps its caches in this process (docs/api.md).
+    uvicorn.run(create_app(settings), host=settings.api_host, port=settings.api_port, workers=1,
+                log_level="warning", access_log=False)

@@ -1,0 +1,22 @@
+"""Liveness: always open, so that probes need no token."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends
+
+from tendril import __version__
+
+from ..deps import registry, settings
+from ..schemas import Health
+from ..settings import ApiSettings
+from ..storage import Registry
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health", response_model=Health)
+def health(reg: Annotated[Registry, Depends(registry)], config: Annotated[ApiSettings, Depends(settings)]) -> Health:
+    writes = "token" if config.api_token is not None else "insecure" if config.api_insecure else "disabled"
+    return Health(status="ok", version=__version__, policies=reg.policies.count(), writes=writes)

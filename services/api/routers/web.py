@@ -1,0 +1,34 @@
+"""The web page: the policies, and one policy's state graph and theta plot (HTML rendered here)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Path
+from fastapi.responses import HTMLResponse
+
+from tendril.policy_file import PolicyFile
+
+from ..auth import require_read
+from ..deps import registry
+from ..pages import policy_list, policy_page
+from ..schemas import MAX_ID, RobotId, ScenarioName, TagName
+from ..storage import Registry
+
+router = APIRouter(include_in_schema=False, dependencies=[Depends(require_read)], default_response_class=HTMLResponse)
+PAGE_SIZE = 200
+
+
+@router.get("/")
+def index(reg: Annotated[Registry, Depends(registry)], scenario: ScenarioName | None = None,
+          robot: RobotId | None = None, tag: TagName | None = None) -> HTMLResponse:
+    metas = reg.policies.list(scenario, robot, tag, PAGE_SIZE, 0)
+    return HTMLResponse(policy_list([(m, reg.policies.labels(m.id)) for m in metas]))
+
+
+@router.get("/ui/policies/{policy_id}")
+def policy(policy_id: Annotated[int, Path(ge=1, le=MAX_ID)],
+           reg: Annotated[Registry, Depends(registry)]) -> HTMLResponse:
+    stored = reg.policies.get(policy_id)
+    parsed = PolicyFile.model_validate_json(stored.body)
+    return HTMLResponse(policy_page(stored.meta, reg.policies.labels(policy_id), parsed))

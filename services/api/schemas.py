@@ -1,0 +1,151 @@
+"""Request and response bodies of the REST API (the policy itself is tendril.policy_file.PolicyFile)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
+
+from tendril.files import builtin_scenarios
+from tendril.policy_file import PolicyFile
+from tendril.wire import LINK_PROFILES, ROBOT_ID_PATTERN
+
+# Aliases start with a letter so that no alias can be mistaken for a numeric id.
+AliasName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z][A-Za-z0-9_.-]{0,63}$")]
+ScenarioName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9_.-]{1,200}$")]
+TagName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.:=/-]{0,99}$")]
+RobotId = Annotated[str, StringConstraints(pattern=ROBOT_ID_PATTERN.pattern)]
+MAX_ID = 2**63 - 1  # SQLite integers are signed 64-bit
+PolicyId = Annotated[int, Field(ge=1, le=MAX_ID)]
+RESERVED_ALIASES = ("latest",)  # kept by the registry itself
+
+RunStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+class ApiModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class Error(ApiModel):
+    detail: str = Field(description="what went wrong, in words")
+    errors: list[str] = Field(default_factory=list, description="one line per invalid field, when the body was invalid")
+
+
+class Health(ApiModel):
+    status: Literal["ok"]
+    version: str
+    policies: int
+    writes: Literal["token", "insecure", "disabled"]
+
+
+class PolicySummary(ApiModel):
+    id: int
+    scenario: str
+    robot: str = Field(description="the robots the policy was trained on, sorted, comma-separated")
+    version: int = Field(description="1, 2, ... per (scenario, robot)")
+    checksum: str = Field(description="sha256 of the stored JSON (GET .../download), as 'sha256:<hex>'")
+    run_id: str
+    created_at: datetime
+    tags: list[str]
+    aliases: list[str] = Field(description="aliases of the policy's scenario that point to it")
+
+
+class PolicyDetail(PolicySummary):
+    policy: PolicyFile
+
+
+class PolicyCreated(ApiModel):
+    id: int
+    version: int
+    checksum: str
+    created: bool = Field(description="false when an identical policy was already stored (idempotent re-upload)")
+
+
+class PolicyList(ApiModel):
+    policies: list[PolicySummary]
+
+
+class ThetaHistory(ApiModel):
+    components: list[str] = Field(description="what each theta coefficient weighs")
+    theta: tuple[float, float, float]
+    theta_history: list[tuple[float, float, float]] = Field(description="mean theta at iteration 0, 1, ...")
+
+
+class TagsRequest(ApiModel):
+    tags: list[TagName] = Field(min_length=1, max_length=100)
+
+
+class Tags(ApiModel):
+    tags: list[str]
+
+
+class AliasRequest(ApiModel):
+    policy_id: PolicyId
+
+
+class Alias(ApiModel):
+    scenario: str
+    alias: str
+    policy_id: int
+
+
+class AliasList(ApiModel):
+    aliases: list[Alias]
+
+
+class RunRequest(ApiModel):
+    """A training run for a learner. By the time a dispatcher sees it, warm_start is a policy id."""
+
+    scenario: str = Field(description="a built-in scenario", json_schema_extra={"enum": builtin_scenarios()})
+    robots: list[RobotId] = Field(min_length=1, max_length=64)
+    iterations: int = Field(ge=1, le=10_000_000)
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    executions: int = Field(1, ge=1, le=10_000)
+    warm_start: PolicyId | AliasName | None = Field(
+        None, description="start from this policy's theta: a policy id, or an alias in this run's scenario")
+    link_profile: str = "none"
+
+    @field_validator("scenario")
+    @classmethod
+    def _known_scenario(cls, name: str) -> str:
+        known = builtin_scenarios()
+        if name not in known:
+            raise ValueError(f"unknown scenario {name!r}; a run needs a built-in one: {', '.join(known)}")
+        return name
+
+    @field_validator("robots")
+    @classmethod
+    def _distinct(cls, robots: list[str]) -> list[str]:
+        if len(set(robots)) != len(robots):
+            raise ValueError("robot ids must be distinct")
+        return robots
+
+    @field_validator("link_profile")
+    @classmethod
+    def _known_profile(cls, profile: str) -> str:
+        if profile not in LINK_PROFILES:
+            raise ValueError(f"unknown link profile {profile!r}; known: {', '.join(LINK_PROFILES)}")
+        return profile
+
+
+class Progress(ApiModel):
+    iteration: int
+    total: int
+
+
+class Run(ApiModel):
+    id: str
+    status: RunStatus
+    request: RunRequest
+    progress: Progress
+    policy_id: int | None = Field(description="the policy the run produced, once it was uploaded")
+    error: str | None
+    created_at: datetime
+    started_at: datetime | None = Field(description="the first progress report")
+    finished_at: datetime | None
+
+
+class RunList(ApiModel):
+    runs: list[Run]
+

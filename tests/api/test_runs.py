@@ -1,0 +1,122 @@
+"""Runs: queued, handed to a learner that trains for real, progress, the policy it uploads, cancel, failure."""
+
+import time
+
+import pytest
+from api_helpers import AUTH, api_settings, train_policy
+from fastapi.testclient import TestClient
+from tendril.api.app import create_app
+from tendril.api.storage import NotFound
+
+RUN = {"scenario": "planar", "robots": ["tendril-1"], "iterations": 200, "seed": 3, "executions": 4}
+
+
+def wait_for(client, run_id: str, statuses: set[str], timeout: float = 30.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        run = client.get(f"/runs/{run_id}").json()
+        if run["status"] in statuses:
+            return run
+        time.sleep(0.02)
+    raise AssertionError(f"run {run_id} is still {run['status']} after {timeout} s")
+
+
+def start(client, **fields) -> dict:
+    reply = client.post("/runs", json={**RUN, **fields}, headers=AUTH)
+    assert reply.status_code == 201, reply.text
+    return reply.json()
+
+
+def test_a_run_trains_reports_and_registers_its_policy(client):
+    run = start(client)
+    assert run["status"] in ("queued", "running") and run["progress"]["total"] == 200
+    done = wait_for(client, run["id"], {"succeeded", "failed"})
+    assert done["status"] == "succeeded", done["error"]
+    assert done["progress"] == {"iteration": 200, "total": 200}
+    assert done["started_at"] <= done["finished_at"]
+
+    policy = client.get(f"/policies/{done['policy_id']}").json()["policy"]
+    assert policy["provenance"]["run_id"] == run["id"]
+    assert policy["provenance"]["seed"] == 3 and len(policy["executions"]) == 4
+    assert len(policy["theta_history"]) == 201
+    assert [r["id"] for r in client.get("/runs", params={"status": "succeeded"}).json()["runs"]] == [run["id"]]
+
+
+def test_progress_is_visible_while_the_run_is_going(client, learners):
+    learners[0].gate.clear()  # the learner stops at its first report
+    run = start(client)
+    running = wait_for(client, run["id"], {"running"})
+    assert running["progress"] == {"iteration": 25, "total": 200}
+    learners[0].gate.set()
+    assert wait_for(client, run["id"], {"succeeded"})["progress"]["iteration"] == 200
+
+
+def test_a_warm_start_alias_is_resolved_when_the_run_is_accepted(client):
+    seed_policy = train_policy(seed=9, iterations=400)
+    pid = client.post("/policies", content=seed_policy.model_dump_json(),
+                      headers={**AUTH, "Content-Type": "application/json"}).json()["id"]
+    client.put("/aliases/planar/production", json={"policy_id": pid}, headers=AUTH)
+    run = start(client, warm_start="production")
+    assert run["request"]["warm_start"] == pid
+    done = wait_for(client, run["id"], {"succeeded", "failed"})
+    history = client.get(f"/policies/{done['policy_id']}/theta").json()["theta_history"]
+    assert history[0] == pytest.approx(list(seed_policy.theta))
+
+
+def test_cancel_stops_the_run_and_its_late_reports_change_nothing(client, learners):
+    learners[0].gate.clear()
+    run = start(client)
+    wait_for(client, run["id"], {"running"})
+    cancelled = client.post(f"/runs/{run['id']}/cancel", headers=AUTH)
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+    learners[0].gate.set()
+    learners[0].threads[run["id"]].join(timeout=10)
+    after = client.get(f"/runs/{run['id']}").json()
+    assert after["status"] == "cancelled" and after["policy_id"] is None
+    again = client.post(f"/runs/{run['id']}/cancel", headers=AUTH)
+    assert again.status_code == 409 and "cancelled" in again.json()["detail"]
+    assert client.post("/runs/nope/cancel", headers=AUTH).status_code == 404
+
+
+def test_a_run_the_learner_cannot_do_fails_with_its_error(client):
+    run = start(client, scenario="spatial")  # no feature table ships for it
+    failed = wait_for(client, run["id"], {"failed", "succeeded"})
+    assert failed["status"] == "failed"
+    assert "no feature table is shipped for scenario 'spatial'" in failed["error"]
+
+
+def test_a_policy_uploaded_with_the_run_id_is_linked_to_the_run(client, learners):
+    learners[0].gate.clear()
+    run = start(client)
+    wait_for(client, run["id"], {"running"})
+    uploaded = train_policy(seed=5, run_id=run["id"])  # as a remote learner would POST it
+    pid = client.post("/policies", content=uploaded.model_dump_json(),
+                      headers={**AUTH, "Content-Type": "application/json"}).json()["id"]
+    assert client.get(f"/runs/{run['id']}").json()["policy_id"] == pid
+    client.post(f"/runs/{run['id']}/cancel", headers=AUTH)
+    learners[0].gate.set()
+
+
+def test_the_run_store_refuses_impossible_reports(client):
+    store = client.app.state.registry.runs
+    run = start(client, iterations=20)
+    wait_for(client, run["id"], {"succeeded"})
+    with pytest.raises(ValueError, match="0 <= iteration <= total"):
+        store.report_progress(run["id"], 21, 20)
+    assert store.report_progress(run["id"], 5, 20) is False  # finished: nothing changes
+    assert store.finish(run["id"], None, "late error") is False
+    assert client.get(f"/runs/{run['id']}").json()["status"] == "succeeded"
+    with pytest.raises(NotFound):
+        store.finish("no-such-run", None, None)
+
+
+def test_without_a_learner_runs_are_refused(tmp_path):
+    with TestClient(create_app(api_settings(tmp_path))) as bare:
+        reply = bare.post("/runs", json=RUN, headers=AUTH)
+        assert reply.status_code == 503 and "no learner attached" in reply.json()["detail"]
+        assert bare.get("/runs").json() == {"runs": []}
+
+
+def test_a_run_the_learner_refuses_is_created_failed(client):
+    run = start(client, iterations=10_000_000, executions=10_000)
+    assert run["status"] == "failed" and "at most 2000000 iterations x executions" in run["error"]
