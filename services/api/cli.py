@@ -14,6 +14,7 @@ def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
 def api(
     host: Annotated[str | None, typer.Option(help="address to listen on; default TENDRIL_API_HOST, 127.0.0.1")] = None,
     port: Annotated[int | None, typer.Option(help="port; default TENDRIL_API_PORT or 8000")] = None,
+    connect: Annotated[str | None, typer.Option(help="Zenoh router for training runs; default TENDRIL_ROUTER_ENDPOINT")] = None,
 ) -> None:
     import uvicorn
 
@@ -21,8 +22,15 @@ def api(
     from .settings import load_api_settings
     from .storage import open_registry
 
-    settings = load_api_settings(api_host=host, api_port=port)
+    settings = load_api_settings(api_host=host, api_port=port, router_endpoint=connect)
     open_registry(settings.db_path()).close()  # a bad TENDRIL_DB is a clean error here, not a startup traceback
     # One worker: the registry keeps its caches in this process (docs/api.md).
-    uvicorn.run(create_app(settings), host=settings.api_host, port=settings.api_port, workers=1,
+    dispatcher = None
+    if settings.router_endpoint:
+        from .zenoh_dispatch import ZenohDispatcher
+
+        def dispatcher(registry):
+            return ZenohDispatcher(registry, settings.router_endpoint)
+
+    uvicorn.run(create_app(settings, dispatcher), host=settings.api_host, port=settings.api_port, workers=1,
                 log_level="warning", access_log=False)

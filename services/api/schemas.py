@@ -98,7 +98,8 @@ class RunRequest(ApiModel):
     """A training run for a learner. By the time a dispatcher sees it, warm_start is a policy id."""
 
     scenario: str = Field(description="a built-in scenario", json_schema_extra={"enum": builtin_scenarios()})
-    robots: list[RobotId] = Field(min_length=1, max_length=64)
+    robots: list[RobotId] = Field(default_factory=list, max_length=64,
+                                  description="robot ids; empty: every robot that serves the scenario")
     iterations: int = Field(ge=1, le=10_000_000)
     seed: int = Field(0, ge=0, le=2**63 - 1)
     executions: int = Field(1, ge=1, le=10_000)

@@ -29,6 +29,8 @@ class ApiSettings(BaseSettings):
     api_host: str = "127.0.0.1"
     api_port: int = Field(8000, ge=1, le=65535)
     api_max_body_bytes: int = Field(8 * MIB, ge=1024, le=1024 * MIB)
+    router_endpoint: str | None = Field(None, description="Zenoh router to hand runs to learners through; "
+                                                          "unset: POST /runs fails, nothing to run them")
 
     @field_validator("api_token")
     @classmethod

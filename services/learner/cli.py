@@ -17,7 +17,7 @@ def configure_logging(verbose: bool = False) -> None:
 
 
 def train(
-    robot: list[str] = typer.Option(["tendril-1"], "--robot", help="robot id; repeat for several robots"),
+    robot: list[str] = typer.Option(None, "--robot", help="robot id; repeat for several (default: every robot found)"),
     scenario: str = typer.Option("planar", "--scenario", help="scenario name or file (the robot's)"),
     iterations: int = typer.Option(None, "--iterations", min=1, help="iterations per execution (scenario's by default)"),
     seed: int = typer.Option(0, "--seed"),
@@ -60,8 +60,8 @@ def train(
     session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s)
     try:
         with progress_bar(console) as bar:
-            task = bar.add_task(f"training {executions} execution(s) on {len(robot)} robot(s)", total=steps * executions)
-            policy = run_training(session, sc, list(robot), iterations=steps, seed=seed, executions=executions,
+            task = bar.add_task(f"training {executions} execution(s)", total=steps * executions)
+            policy = run_training(session, sc, list(robot or []), iterations=steps, seed=seed, executions=executions,
                                   run_id=run, starts=list(start_state or []) or None, runs_dir=runs_dir, theta0=theta0,
                                   warm_start_from=warm_from, checkpoint_s=checkpoint_s,
                                   progress=lambda done, total: bar.update(task, completed=done))

@@ -13,7 +13,7 @@ from tendril.core.features import FeatureMemory
 from tendril.core.scenario import Scenario
 from tendril.errors import InputError
 from tendril.policy_file import PolicyFile, Provenance, build_policy_file, utc_now
-from tendril.robot_client import NoReply, RobotClient
+from tendril.robot_client import NoReply, RobotClient, discover_robots
 from tendril.wire import LinkSettings
 
 from .run import RemoteRun, RunConfig
@@ -30,6 +30,15 @@ def default_start(seed: int, execution: int, n_states: int) -> int:
 
 def new_run_id() -> str:
     return f"run-{uuid.uuid4().hex[:12]}"
+
+
+def serving_robots(session, scenario: Scenario) -> list[str]:
+    """The ids of the robots that serve this scenario's lattice (a run that names none uses them all)."""
+    want = scenario.lattice().describe()
+    robots = [info.robot for info in discover_robots(session) if info.lattice == want]
+    if not robots:
+        raise InputError(f"no robot serving scenario {scenario.name!r} answers on tendril/*/info")
+    return robots
 
 
 def check_robots(session, robots: list[str], scenario: Scenario, timeout_s: float = 10.0) -> LinkSettings:
@@ -63,6 +72,7 @@ def train(session, scenario: Scenario, robots: list[str], *, iterations: int, se
     starts = starts or [default_start(seed, k, n_states) for k in range(executions)]
     if len(starts) != executions or not all(0 <= s < n_states for s in starts):
         raise InputError(f"need {executions} start states within 0..{n_states - 1}, got {starts}")
+    robots = robots or serving_robots(session, scenario)
     link = check_robots(session, robots, scenario)
     run_id = run_id or new_run_id()
     config = RunConfig(run_id=run_id, scenario=scenario, seed=seed, iterations=iterations, starts=starts,

@@ -25,6 +25,7 @@ from pydantic import ValidationError
 from .errors import InputError
 from .link import Scheduler
 from .wire import (
+    ALL_ROBOTS_INFO,
     DEFAULT_ROBOT_ID,
     Command,
     ErrorReply,
@@ -191,6 +192,20 @@ class RobotClient:
                 return reply.ok.payload.to_bytes()
             raise InputError(reply.err.payload.to_string())
         raise NoReply(f"no answer on {key} within {timeout_s} s")
+
+
+def discover_robots(session: zenoh.Session, timeout_s: float = 2.0) -> list[RobotInfo]:
+    """Every robot that answers on ``tendril/*/info`` within the timeout, sorted by id."""
+    found = {}
+    for reply in session.get(ALL_ROBOTS_INFO, timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            info = RobotInfo.model_validate_json(reply.ok.payload.to_bytes())
+        except ValidationError:
+            continue  # not a robot of ours
+        found[info.robot] = info
+    return [found[k] for k in sorted(found)]
 
 
 def _read_meta(data: bytes) -> ReplyMeta | ErrorReply | None:

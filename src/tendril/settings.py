@@ -4,10 +4,17 @@ Flags are passed to ``load_settings`` and win over the environment, which wins
 over the defaults. Link fields left unset take the value of the chosen link
 profile: ``TENDRIL_LINK_PROFILE=gateway TENDRIL_LOSS=0.05`` is the gateway
 profile with 5 % loss.
+
+A robot id of ``@hostname`` (``TENDRIL_ROBOTS=@hostname`` or ``--robot
+@hostname``) stands for this host's name, made into a valid robot id: every
+container gets a distinct id without being told one, so ``docker compose up
+--scale robot_sim=4`` gives four robots (docs/deploy.md).
 """
 
 from __future__ import annotations
 
+import re
+import socket
 from typing import Annotated, Any
 
 from pydantic import Field, ValidationError, field_validator, model_validator
@@ -16,11 +23,32 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 from .errors import InputError
 from .wire import DEFAULT_ROBOT_ID, DEFAULT_ROUTER_ENDPOINT, LinkSettings, check_robot_id, link_settings
 
+HOSTNAME_ROBOT_ID = "@hostname"
+# a robot id is at most 64 characters (wire.ROBOT_ID_PATTERN)
+_MAX_ROBOT_ID = 64
+
+
+def hostname_robot_id(hostname: str | None = None) -> str:
+    """The host's name (``socket.gethostname()`` unless given) as a robot id.
+
+    Characters a robot id cannot hold become '-', leading ones that cannot start
+    it are dropped and the rest is cut at 64 characters, so a container's name
+    (Docker uses the container id) or ``host.example.org`` still makes one chunk
+    of a key expression. Ids are only as distinct as the host names: Docker gives
+    every container its own, two hosts that share a name share an id.
+    """
+    name = socket.gethostname() if hostname is None else hostname
+    robot = re.sub(r"[^A-Za-z0-9_.-]", "-", name)
+    robot = re.sub(r"^[^A-Za-z0-9]+", "", robot)[:_MAX_ROBOT_ID]
+    if not robot:
+        raise InputError(f"host name {name!r} has no letter or digit to make a robot id of; give --robot ID")
+    return check_robot_id(robot)
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="TENDRIL_", frozen=True)
 
-    # robots served by one `tendril sim` process; env: comma-separated ids
+    # robots served by one `tendril sim` process; env: comma-separated ids, "@hostname" for this host's name
     robots: Annotated[list[str], NoDecode] = Field(default_factory=lambda: [DEFAULT_ROBOT_ID], min_length=1)
     # where clients connect to and the router listens on
     router_endpoint: str = DEFAULT_ROUTER_ENDPOINT
@@ -45,7 +73,12 @@ class Settings(BaseSettings):
     @classmethod
     def _split_ids(cls, value: Any) -> Any:
         if isinstance(value, str):
-            return [part.strip() for part in value.split(",") if part.strip()]
+            value = [part.strip() for part in value.split(",") if part.strip()]
+        if isinstance(value, list | tuple):
+            try:
+                return [hostname_robot_id() if robot == HOSTNAME_ROBOT_ID else robot for robot in value]
+            except InputError as exc:
+                raise ValueError(str(exc)) from None
         return value
 
     @field_validator("robots")

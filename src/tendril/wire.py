@@ -60,6 +60,9 @@ class RobotKeys:
     link: str  # put LinkChange JSON, or query it (with a LinkChange payload to change it)
 
 
+ALL_ROBOTS_INFO = f"{KEY_ROOT}/*/info"  # a query here reaches every robot's info queryable
+
+
 def robot_keys(robot: str = DEFAULT_ROBOT_ID) -> RobotKeys:
     base = f"{KEY_ROOT}/{check_robot_id(robot)}"
     return RobotKeys(robot, f"{base}/cmd", f"{base}/camera", f"{base}/state", f"{base}/info", f"{base}/link")
@@ -252,7 +255,8 @@ class TrainJob(_Message):
 
     run_id: str = Field(pattern=RUN_ID_PATTERN)
     scenario: str = Field(min_length=1, description="a built-in scenario name")
-    robots: list[str] = Field(min_length=1, max_length=64)
+    robots: list[str] = Field(default_factory=list, max_length=64,
+                              description="robot ids; empty: every robot that answers on tendril/*/info")
     iterations: int = Field(ge=1, le=10_000_000)
     seed: int = Field(0, ge=0)
     executions: int = Field(1, ge=1, le=10_000)
