@@ -101,6 +101,46 @@ def learner(
         session.close()
 
 
+def deploy(
+    policy: str = typer.Option(..., "--policy", help="policy id, or alias (latest, production, ...)"),
+    robot: str = typer.Option("tendril-1", "--robot"),
+    scenario: str = typer.Option(None, "--scenario", help="for an alias: the scenario (default: the robot's)"),
+    api_url: str = typer.Option(None, "--api-url", help="the gateway (TENDRIL_API_URL, default http://127.0.0.1:8000)"),
+    connect: str = typer.Option(None, "--connect", help="Zenoh router endpoint (TENDRIL_ROUTER_ENDPOINT)"),
+    start_state: int = typer.Option(None, "--start-state", help="0-based; default: where the robot is"),
+    max_steps: int = typer.Option(200, "--max-steps", min=1),
+    seed: int = typer.Option(0, "--seed"),
+) -> None:
+    """Fetch a stored policy and run it on a robot until a state that sees the goal."""
+    from tendril.robot_client import RobotClient
+    from tendril.settings import load_settings
+    from tendril.zenoh_config import open_session
+
+    from .deploy import deploy_on_robot, fetch_policy
+
+    settings = load_settings(router_endpoint=connect, api_url=api_url)
+    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s)
+    try:
+        if scenario is None and not policy.isdigit():
+            probe = RobotClient(session, robot)
+            try:
+                scenario = probe.info().scenario.name
+            finally:
+                probe.close()
+        stored = fetch_policy(settings.api_url or "http://127.0.0.1:8000", policy, scenario or "",
+                              settings.api_token)
+        episode = deploy_on_robot(session, robot, stored, seed, max_steps, start_state)
+    finally:
+        session.close()
+    names = stored.scenario.lattice().state_names
+    path = " -> ".join(names[s] for s in episode.path)
+    verdict = "goal in view" if episode.reached else f"goal not in view after {max_steps} steps"
+    print(f"{verdict}: {episode.steps} steps ({path})")
+    if not episode.reached:
+        raise typer.Exit(1)
+
+
 def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
     app.command("train")(train)
+    app.command("deploy")(deploy)
     app.command("learner")(learner)

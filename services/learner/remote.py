@@ -28,7 +28,7 @@ import numpy as np
 import zenoh
 
 from tendril.core.features import image_features
-from tendril.core.qac import QAC, execution_rng
+from tendril.core.qac import QAC, Convergence, execution_rng
 from tendril.core.scenario import Scenario, Segmentation
 from tendril.errors import InputError
 from tendril.robot_client import CommandFailed, NoReply, RobotClient, StepReply
@@ -69,12 +69,14 @@ class RemoteExecution:
 
     def __init__(self, session, robot: str, scenario: Scenario, seed: int, spec: ExecutionSpec, run_id: str,
                  incarnation: int, link: LinkSettings, iterations: int, theta0=None,
-                 saved: dict | None = None, stop: threading.Event | None = None, attempts: int = 4):
+                 saved: dict | None = None, stop: threading.Event | None = None, attempts: int = 4,
+                 convergence: tuple[int, float] | None = None):
         self.scenario, self.spec, self.seed, self.iterations = scenario, spec, seed, iterations
         self.learning = scenario.learning.model_copy(update={"iterations": iterations})
         self.lattice = scenario.lattice()
         self.robot = robot
         self.theta0 = theta0
+        self.convergence = convergence
         self.stop = stop or threading.Event()
         # A fresh command id space per incarnation: replies to commands sent
         # before a restart can never be mistaken for answers to new ones.
@@ -121,7 +123,8 @@ class RemoteExecution:
         reply = self._command("reset", state=self.spec.start_state)
         i_avg, s_obj = self._features(reply)
         self.agent = QAC.start(self.lattice, self.learning, execution_rng(self.seed, self.spec.index),
-                               self.spec.start_state, i_avg, s_obj, theta0=self.theta0)
+                               self.spec.start_state, i_avg, s_obj, theta0=self.theta0,
+                               convergence=Convergence(*self.convergence) if self.convergence else None)
         self.history = [self.agent.theta.tolist()]
 
     def _features(self, reply: StepReply) -> tuple[float, float]:

@@ -45,6 +45,8 @@ class RunConfig(BaseModel):
     starts: list[int] = Field(min_length=1, description="start state of execution k")
     theta0: tuple[float, float, float] | None = None
     warm_start_from: str | None = None
+    patience: int | None = Field(None, ge=1, description="stop an execution once its policy is still this long")
+    tolerance: float = Field(1e-3, gt=0.0)
 
 
 class RemoteRun:
@@ -108,7 +110,8 @@ class RemoteRun:
             spec = ExecutionSpec(k, self.config.starts[k])
             execution = RemoteExecution(self.session, robot, self.config.scenario, self.config.seed, spec,
                                         self.config.run_id, self.incarnation, self.link, self.config.iterations,
-                                        self.config.theta0, saved_live.get(k), self.stop)
+                                        self.config.theta0, saved_live.get(k), self.stop,
+                                        convergence=self.config.patience and (self.config.patience, self.config.tolerance))
             with self._lock:
                 self._live[k] = execution
             execution.snapshot = saved_live.get(k)

@@ -63,7 +63,6 @@ class CommandHandler:
     def __init__(self, scene: TendrilScene, scenario: Scenario, clock: Callable[[], float] = time.time) -> None:
         self.scene = scene
         self.lattice = scene.lattice
-        self._virtual = frozenset(scenario.virtual_state_indices())
         self.clock = clock
         self._replies: OrderedDict[tuple[str, int], Reply] = OrderedDict()
         self._cached_bytes = 0
@@ -128,7 +127,7 @@ class CommandHandler:
                 return False, verdict
         else:  # reset and goto teleport: only a virtually forbidden state is refused
             target = command.state
-            if target in self._virtual:
+            if self.scene.forbidden(target):
                 return False, "virtual"
         self.scene.set_state(target)
         return True, None

@@ -84,6 +84,10 @@ class TendrilScene:
 
     # --- transitions ----------------------------------------------------------
 
+    def forbidden(self, state: int) -> bool:
+        """Whether a virtual obstacle forbids being in ``state`` (a forbidden state, or a region it enters)."""
+        return state in self._forbidden or self._in_forbidden_region(self.lattice.configuration(state))
+
     def check_transition(self, from_state: int, to_state: int) -> str | None:
         """None if the move is allowed, else "virtual" or "collision". Leaves ``state`` alone.
 

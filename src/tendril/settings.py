@@ -46,7 +46,9 @@ def hostname_robot_id(hostname: str | None = None) -> str:
 
 
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="TENDRIL_", frozen=True)
+    # An empty variable is an unset one: `TENDRIL_LOSS=` (as docker compose passes
+    # `${TENDRIL_LOSS:-}`) leaves the field to its default or the link profile.
+    model_config = SettingsConfigDict(env_prefix="TENDRIL_", frozen=True, env_ignore_empty=True)
 
     # robots served by one `tendril sim` process; env: comma-separated ids, "@hostname" for this host's name
     robots: Annotated[list[str], NoDecode] = Field(default_factory=lambda: [DEFAULT_ROBOT_ID], min_length=1)

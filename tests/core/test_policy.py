@@ -65,3 +65,6 @@ def test_huge_logits_stay_finite():
     phi = np.array([[1e4, 0, 0]] + [[0, 0, 0]] * 5, float)
     probs = softmax_policy(phi, np.ones(3), stay_weight(STAY, 1.0))
     assert np.isfinite(probs).all() and probs[0] == pytest.approx(1.0)
+    every_move_blocked = np.array([[0, 0, 1.0], [0, 0, 0]] * 3)
+    probs = softmax_policy(every_move_blocked, np.array([0, 0, -900.0]), stay_weight(STAY, 0.0))
+    assert np.isfinite(probs).all() and probs.sum() == pytest.approx(1.0)

@@ -5,7 +5,7 @@ import pytest
 
 from tendril.core.feature_table import FeatureTableEnv
 from tendril.core.vectorized import train_vectorized
-from tendril.experiments.obstacles import obstacle_report, run_policy
+from tendril.experiments.obstacles import obstacle_report, run_policy, split_memory
 from tendril.files import load_scenario
 from tendril.robot_sim.scene import TendrilScene
 from tendril.robot_sim.snapshot import feature_table
@@ -26,7 +26,10 @@ def test_policy_avoids_blocked_moves_and_still_finds_the_goal(path):
     env = FeatureTableEnv(lattice, table, scenario.virtual_state_indices())
     starts = [s for s in range(lattice.n_states) if s not in scenario.virtual_state_indices()]
     result = train_vectorized(lattice, env, scenario.learning, 0, np.repeat(starts, 2))
-    report = obstacle_report(env, run_policy(lattice, result)[None])
+    policy, merged = run_policy(lattice, split_memory(result.memory), result.theta)
+    report = obstacle_report(env, policy[None], starts, merged.seen)
     assert report["blocked_moves"] > 0
-    assert report["blocked_probability_max"] < 0.01
+    assert report["blocked_moves_in_observed_states"] == report["blocked_moves"]
+    assert report["blocked_probability_max_all"] < 0.01
+    assert report["blocked_tries_per_step"] < 0.01
     assert report["reach_goal_rate"] > 0.95

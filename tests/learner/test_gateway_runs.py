@@ -1,5 +1,6 @@
 """Runs end to end: the gateway hands a run to a learner over Zenoh; the policy comes back over REST."""
 
+import subprocess
 import time
 
 import httpx
@@ -76,3 +77,13 @@ def test_a_run_nobody_takes_fails_with_a_reason(endpoint, tmp_path):
         client = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=20)
         run = client.post("/runs", json={"scenario": "planar", "robots": ["clear-1"], "iterations": 10}).json()
         assert run["status"] == "failed" and "no learner answered" in run["error"]
+
+
+def test_deploy_fetches_a_policy_by_alias_and_reaches_the_goal(gateway, endpoint):
+    run = gateway.post("/runs", json={"scenario": "planar", "robots": ["clear-1"], "iterations": 800, "seed": 1}).json()
+    assert finished(gateway, run["id"])["status"] == "succeeded"
+    done = subprocess.run(tendril_command("deploy", "--policy", "latest", "--robot", "clear-2", "--start-state", "0",
+                                          "--api-url", str(gateway.base_url), "--connect", endpoint),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.startswith("goal in view:") and "S1 -> " in done.stdout

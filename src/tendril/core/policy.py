@@ -30,9 +30,10 @@ def softmax_policy(phi: np.ndarray, theta: np.ndarray, factor: np.ndarray) -> np
 
     ``factor`` is c_a from ``stay_weight`` (Eq. 9). Returns (..., n_actions).
     """
-    # exp overflows only past 709; a logit that large means a diverged theta,
-    # and clipping keeps the probabilities finite without a costly max-shift.
-    weights = factor * np.exp(np.minimum(linear(phi, theta), MAX_LOGIT))
+    # exp overflows past 709 and underflows to 0 below -745 (a state whose every
+    # move is blocked, with a large negative theta_3); clipping keeps the
+    # probabilities finite without a costly max-shift, changing them by < 1e-300.
+    weights = factor * np.exp(np.clip(linear(phi, theta), -MAX_LOGIT, MAX_LOGIT))
     total = np.add.accumulate(weights, axis=-1)[..., -1:]
     return weights / total
 

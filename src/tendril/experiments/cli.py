@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-import numpy as np
 
 from ..errors import InputError
 from ..files import load_feature_table, load_scenario, write_json
@@ -173,8 +173,8 @@ def obstacles(
     from ..learner.train import default_start
     from ..robot_sim.scene import TendrilScene
     from ..robot_sim.snapshot import feature_table
-    from .obstacles import OBSTACLE_SCENARIOS, obstacle_report
-    from .pipeline import pipeline_session, records_run_policy, run_remote
+    from .obstacles import OBSTACLE_SCENARIOS, obstacle_report, run_policy
+    from .pipeline import pipeline_session, records_memories, records_theta, run_remote
 
     console = Console()
     refs = list(scenario or OBSTACLE_SCENARIOS)
@@ -188,8 +188,7 @@ def obstacles(
                 scene.set_state(s)
                 images.append(scene.render())
             truth = FeatureTableEnv(lattice, feature_table(scene, images), sc.virtual_state_indices())
-        forbidden = set(sc.virtual_state_indices())
-        allowed = [s for s in range(lattice.n_states) if s not in forbidden]
+            allowed = [s for s in range(lattice.n_states) if not scene.forbidden(s)]
         starts = [allowed[default_start(seed, k, len(allowed))] for k in range(runs)]
         ids = [f"{sc.name}-{k}" for k in range(min(runs, 10))]
         steps = sc.learning.iterations
@@ -197,13 +196,63 @@ def obstacles(
             task = bar.add_task(f"{sc.name}: {runs} runs", total=runs * steps)
             records = run_remote(session, sc, ids, starts, seed, steps, f"{sc.name}-{seed}",
                                  progress=lambda done, total: bar.update(task, completed=done))
-        report[sc.name] = {"runs": runs, "iterations": steps, **obstacle_report(truth, records_run_policy(sc, records)[None])}
+        policy, merged = run_policy(lattice, records_memories(records), records_theta(records)[0])
+        report[sc.name] = {"runs": runs, "iterations": steps,
+                           **obstacle_report(truth, policy[None], starts, merged.seen, seed)}
         console.print(f"{sc.name}: {report[sc.name]}")
     write_json(out / "obstacles.json", report)
     console.print(f"wrote {out / 'obstacles.json'}")
 
 
+def reuse(
+    out: Path = typer.Option(..., "--out", help="folder for reuse.json"),
+    seed: int = typer.Option(0, "--seed"),
+    episodes: int = typer.Option(50, "--episodes", min=2, help="episodes (a) and executions (b) per arm"),
+    patience: int = typer.Option(100, "--patience", min=1, help="(b): iterations without policy change to stop"),
+) -> None:
+    """Policy reuse: (a) steps to the goal, stored vs untrained; (b) after the goal moved, warm vs cold start."""
+    from ..learner.train import default_start, train
+    from .pipeline import pipeline_session, run_remote
+    from .reuse import deployment_steps, spread
+
+    console = Console()
+    same, moved = load_scenario("planar"), load_scenario("planar-moved")
+    goal = {4, 8, 11}
+    ids = [f"reuse-{k}" for k in range(10)]
+    report: dict = {"seed": seed, "episodes": episodes}
+    with pipeline_session("planar", ids, log_dir=out / "logs" / "same") as session:
+        console.print("training the stored policy: 15 executions x 1500 iterations on the planar scene")
+        stored = train(session, same, ids, iterations=same.learning.iterations, seed=seed, executions=15,
+                       run_id=f"reuse-store-{seed}", runs_dir=out / "runs")
+        write_json(out / "stored_policy.json", json.loads(stored.model_dump_json()))
+        non_goal = [s for s in range(same.lattice().n_states) if s not in goal]
+        starts = [non_goal[default_start(seed, k, len(non_goal))] for k in range(episodes)]
+        arms = {}
+        for arm, untrained in (("stored", False), ("untrained", True)):
+            console.print(f"(a) {episodes} deployments with the {arm} policy")
+            arms[arm] = deployment_steps(session, ids[0], stored, starts, seed, untrained)
+        report["same_scene"] = {arm: {"steps": spread([e["steps"] for e in eps]),
+                                      "reached": sum(e["reached"] for e in eps)} for arm, eps in arms.items()}
+    with pipeline_session("planar-moved", ids, log_dir=out / "logs" / "moved") as session, progress_bar(console) as bar:
+        starts = [default_start(seed, k, moved.lattice().n_states) for k in range(episodes)]
+        report["goal_moved"] = {"patience": patience, "tolerance": 1e-3}
+        for arm, theta0 in (("warm", stored.theta), ("cold", None)):
+            task = bar.add_task(f"(b) {arm} start, {episodes} executions", total=episodes * moved.learning.iterations)
+            records = run_remote(session, moved, ids, starts, seed, moved.learning.iterations, f"reuse-{arm}-{seed}",
+                                 theta0=theta0, patience=patience,
+                                 progress=lambda done, total, task=task: bar.update(task, completed=done))
+            converged = [r["agent"]["convergence"]["converged_at"] for r in records]
+            still = [c if c is not None else moved.learning.iterations for c in converged]
+            report["goal_moved"][arm] = {"iterations_to_converge": spread(still),
+                                         "never_converged": sum(c is None for c in converged)}
+    write_json(out / "reuse.json", report)
+    for part in ("same_scene", "goal_moved"):
+        console.print(f"{part}: {json.dumps(report[part], indent=1)}")
+    console.print(f"wrote {out / 'reuse.json'}")
+
+
 def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+    experiment_app.command("reuse")(reuse)
     experiment_app.command("obstacles")(obstacles)
     experiment_app.command("planar")(planar)
     experiment_app.command("spatial")(spatial)

@@ -37,7 +37,7 @@ def pipeline_session(scenario_ref: str, robots: list[str], connect: str | None =
 
 
 def run_remote(session, scenario: Scenario, robots: list[str], starts: list[int], seed: int, iterations: int,
-               run_id: str, runs_dir: Path | None = None, theta0=None,
+               run_id: str, runs_dir: Path | None = None, theta0=None, patience: int | None = None,
                progress: Callable[[int, int], None] | None = None) -> list[dict]:
     """Executions ``k`` (start ``starts[k]``, stream (seed, k)) over the robots; their final records."""
     from ..learner.run import RemoteRun, RunConfig
@@ -45,7 +45,7 @@ def run_remote(session, scenario: Scenario, robots: list[str], starts: list[int]
 
     link = check_robots(session, robots, scenario)
     config = RunConfig(run_id=run_id, scenario=scenario, seed=seed, iterations=iterations, starts=starts,
-                       theta0=theta0)
+                       theta0=theta0, patience=patience)
     with contextlib.ExitStack() as stack:
         if runs_dir is None:
             runs_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="tendril-")))
@@ -66,10 +66,5 @@ def records_theta(records: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     return final, history
 
 
-def records_run_policy(scenario: Scenario, records: list[dict]) -> np.ndarray:
-    """The policy the run stores: mean theta over what all its executions observed, (n_states, n_actions)."""
-    from ..policy_file import merged_memory
-
-    memories = [FeatureMemory.from_dict(r["agent"]["memory"]) for r in records]
-    theta = np.mean([r["agent"]["theta"] for r in records], axis=0)
-    return policy_table(scenario.lattice(), merged_memory(memories), theta)
+def records_memories(records: list[dict]) -> list[FeatureMemory]:
+    return [FeatureMemory.from_dict(r["agent"]["memory"]) for r in records]

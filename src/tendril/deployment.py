@@ -1,0 +1,57 @@
+"""Using a stored policy: follow it from where the robot is until the goal is in view.
+
+The policy's theta is fixed; its memory keeps learning what the robot shows
+(a newly seen state, a move found blocked), since that is knowledge of the
+scene, not a change of policy. Works against anything with the shape of
+``step(action) -> (state, valid, I_avg, S_obj)``: the robot over Zenoh, or an
+offline feature table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core.features import FeatureMemory, state_action_features
+from .core.lattice import Lattice
+from .core.policy import sample_action, softmax_policy, stay_weight
+from .core.rewards import sees_goal
+
+Step = Callable[[int], tuple[int, bool, float, float]]
+
+
+@dataclass
+class Episode:
+    start: int
+    path: list[int] = field(default_factory=list)
+    reached: bool = False
+
+    @property
+    def steps(self) -> int:
+        return len(self.path) - 1
+
+
+def follow_policy(lattice: Lattice, theta, memory: FeatureMemory, start: int, start_features: tuple[float, float],
+                  step: Step, rng: np.random.Generator, max_steps: int = 200) -> Episode:
+    """Sample actions from pi_theta until a state that sees the goal (or ``max_steps``)."""
+    theta = np.asarray(theta, np.float64)
+    state, (i_avg, s_obj) = start, start_features
+    episode = Episode(start, [start])
+    for _ in range(max_steps + 1):
+        memory.seen[state], memory.i_avg[state], memory.s_obj[state] = True, i_avg, s_obj
+        if sees_goal(s_obj):
+            episode.reached = True
+            return episode
+        if len(episode.path) > max_steps:
+            break
+        phi = state_action_features(lattice, memory, np.asarray(state))
+        probs = softmax_policy(phi, theta, stay_weight(lattice.stay_actions, memory.s_obj[state]))
+        action = int(sample_action(probs, rng.random()))
+        next_state, valid, i_avg, s_obj = step(action)
+        if not valid and lattice.neighbours[state, action] >= 0:
+            memory.blocked[state, action] = True
+        state = next_state
+        episode.path.append(state)
+    return episode
