@@ -1,0 +1,161 @@
+"""`tendril up`: the whole system on one machine, as separate processes, learning one policy.
+
+Router, robot service, gateway and learner start on embedded defaults (a
+Python Zenoh router, SQLite); a planar training run goes through the gateway
+to the learner; its policy comes back over REST and is printed with the
+address of the web page. Every child is stopped on exit, Ctrl-C included.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import signal
+import socket
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from .errors import InputError
+
+STARTUP_TIMEOUT_S = 180.0
+
+
+def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+    app.command("up")(up)
+
+
+def up(
+    exit_after_train: bool = typer.Option(False, "--exit-after-train", help="exit 0 once the policy is printed"),
+    link_profile: str = typer.Option("none", "--link-profile", help="link between robot and learner (none, lan, gateway, gateway-fast)"),
+    iterations: int = typer.Option(1500, "--iterations", min=1, help="iterations per execution"),
+    executions: int = typer.Option(4, "--executions", min=1, help="independent executions of the run"),
+    robots: int = typer.Option(2, "--robots", min=1, max=64, help="simulated robots, one per parallel execution"),
+    seed: int = typer.Option(0, "--seed"),
+    router_port: int = typer.Option(7447, "--router-port", min=1, max=65535),
+    port: int = typer.Option(8000, "--port", min=1, max=65535, help="the gateway's HTTP port"),
+    data: Path = typer.Option(Path(".tendril"), "--data", help="registry, checkpoints and logs live here"),
+) -> None:
+    """Start router, robots, learner and gateway; train a planar policy through the gateway; show it."""
+    try:
+        _up(exit_after_train, link_profile, iterations, executions, robots, seed, router_port, port, data)
+    except RuntimeError as exc:  # a service failed to start or the run failed: say which, no traceback
+        Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False)
+        raise typer.Exit(1) from None
+
+
+def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: int, robots: int, seed: int,
+        router_port: int, port: int, data: Path) -> None:
+    import httpx
+
+    from .experiments.report import print_beside_paper
+    from .processes import ProcessGroup, tendril_command
+    from .wire import LINK_PROFILES
+
+    if link_profile not in LINK_PROFILES:
+        raise InputError(f"unknown link profile {link_profile!r}; known: {', '.join(LINK_PROFILES)}")
+    for what, flag, p in (("router", "--router-port", router_port), ("gateway", "--port", port)):
+        if port_in_use(p):
+            raise InputError(f"port {p} for the {what} is taken (another `tendril up`?); choose another with {flag}")
+    console = Console()
+    endpoint = f"tcp/127.0.0.1:{router_port}"
+    url = f"http://127.0.0.1:{port}"
+    token = os.environ.get("TENDRIL_API_TOKEN") or secrets.token_urlsafe(24)
+    env = {"TENDRIL_API_TOKEN": token, "TENDRIL_DB": str(data / "registry.db"), "TENDRIL_ROUTER_ENDPOINT": endpoint}
+    robot_ids = [f"tendril-{k + 1}" for k in range(robots)]
+    started = time.monotonic()
+    stop = _stop_on_signals()
+    with ProcessGroup(data / "logs") as group:
+        with console.status("starting router, robots, gateway and learner") as status:
+            group.start("router", tendril_command("router", "--listen", endpoint), ready="ready", timeout_s=30)
+            status.update("router up; starting the robots (the renderer's first picture takes a few seconds)")
+            sim = tendril_command("sim", "--connect", endpoint, "--link-profile", link_profile)
+            for robot in robot_ids:
+                sim += ["--robot", robot]
+            group.start("robot_sim", sim, ready="tendril sim ready", ready_count=robots, timeout_s=STARTUP_TIMEOUT_S,
+                        env=env)
+            group.start("api", tendril_command("api", "--port", str(port), "--connect", endpoint), env=env)
+            group.start("learner", tendril_command("learner", "--connect", endpoint, "--runs-dir", str(data / "runs"),
+                                                   "--api-url", url), ready="tendril learner ready", env=env)
+            client = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=30)
+            _wait_healthy(client, group)
+        console.print(f"system up in {time.monotonic() - started:.1f} s: router {endpoint}, robots "
+                      f"{', '.join(robot_ids)} (link {link_profile}), gateway {url}; logs in {data / 'logs'}")
+        run = _post(client, "/runs", {"scenario": "planar", "robots": robot_ids, "iterations": iterations,
+                                      "seed": seed, "executions": executions})
+        policy_id = _follow_run(client, run["id"], console, stop)
+        table = _get(client, f"/policies/{policy_id}/table")
+        console.print(f"learned policy {policy_id} fetched over REST ({url}/policies/{policy_id}/table), "
+                      f"{time.monotonic() - started:.1f} s after start:")
+        print_beside_paper(table["percent"], console)
+        console.print(f"web page: [bold]{url}/ui/policies/{policy_id}[/]   policy file: {url}/policies/{policy_id}/download")
+        if exit_after_train:
+            return
+        console.print("serving; press Ctrl-C to stop every service")
+        stop.wait()
+        console.print("stopping")
+
+
+def port_in_use(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def _stop_on_signals():
+    import threading
+
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    return stop
+
+
+def _wait_healthy(client, group, timeout_s: float = 60.0) -> None:
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for child in group.children:
+            if child.proc.poll() is not None:
+                raise RuntimeError(f"{child.name} exited:\n" + "\n".join(child.lines))
+        try:
+            if client.get("/health").status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise RuntimeError(f"the gateway did not answer /health within {timeout_s} s")
+
+
+def _post(client, path: str, body: dict) -> dict:
+    response = client.post(path, json=body)
+    if response.status_code >= 300:
+        raise RuntimeError(f"POST {path} failed: {response.status_code} {response.text[:300]}")
+    return response.json()
+
+
+def _get(client, path: str) -> dict:
+    response = client.get(path)
+    if response.status_code >= 300:
+        raise RuntimeError(f"GET {path} failed: {response.status_code} {response.text[:300]}")
+    return response.json()
+
+
+def _follow_run(client, run_id: str, console: Console, stop) -> int:
+    from .experiments.cli import progress_bar
+
+    with progress_bar(console) as bar:
+        task = bar.add_task(f"training run {run_id} through the gateway", total=None)
+        while not stop.is_set():
+            run = _get(client, f"/runs/{run_id}")
+            progress = run["progress"]
+            if progress.get("total"):
+                bar.update(task, completed=progress.get("iteration") or 0, total=progress["total"])
+            if run["status"] == "succeeded" and run.get("policy_id") is not None:
+                return int(run["policy_id"])
+            if run["status"] in ("failed", "cancelled"):
+                raise RuntimeError(f"run {run_id} {run['status']}: {run.get('error')}")
+            time.sleep(0.2)
+    raise typer.Exit(130)
