@@ -2,7 +2,12 @@
 
 import numpy as np
 
-from tendril.experiments.table_protocol import mean_absolute_difference, paper_table, run_table_protocol
+from tendril.experiments.table_protocol import (
+    mean_absolute_difference,
+    paper_table,
+    run_table_protocol,
+    table_one_structure,
+)
 
 UP, STAY, DOWN, LEFT, STAY2, RIGHT = range(6)
 INTO_GOAL = {  # state index -> action into S9 (8) or S12 (11)
@@ -24,3 +29,9 @@ def test_mean_policy_has_table_one_structure(planar, paper_env):
     for state, action in INTO_GOAL.items():
         assert pct[action, state] > 70.0, (lat.state_names[state], lat.action_names[action])
     assert mean_absolute_difference(pct, paper_table()["percent"]) < 5.0
+
+
+def test_structure_report_of_the_papers_own_table(planar):
+    report = table_one_structure(planar.lattice(), paper_table()["percent"])
+    assert report["stay_states"] == ["S5", "S9", "S12"] and report["stay_only_where_goal_seen"]
+    assert report["max_off_lattice_percent"] == 0.1 and report["min_into_goal_percent"] == 72.7

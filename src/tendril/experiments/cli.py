@@ -75,7 +75,13 @@ def _write_table(out: Path, result, lattice, console: Console, print_beside_pape
     write_json(out / "table.json", result.table_json())
     write_json(out / "theta.json", result.theta_json())
     if lattice.n_states == 15 and lattice.n_actions == 6:
+        from .table_protocol import table_one_structure
+
         print_beside_paper(result.percent, console)
+        s = table_one_structure(lattice, result.percent)
+        console.print(f"Table I's structure: stay only in {', '.join(s['stay_states'])}; moves off the lattice "
+                      f"at most {s['max_off_lattice_percent']:.2f} %; moves into S9 or S12 at least "
+                      f"{s['min_into_goal_percent']:.1f} %")
     console.print(f"wrote {out / 'table.json'} and {out / 'theta.json'}")
 
 

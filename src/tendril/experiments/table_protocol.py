@@ -76,3 +76,27 @@ def run_table_protocol(lattice: Lattice, env, learning: Learning, seed: int = 0,
 
 def mean_absolute_difference(percent: np.ndarray, other: np.ndarray) -> float:
     return float(np.abs(np.asarray(percent) - np.asarray(other)).mean())
+
+
+GOAL_STATES = (4, 8, 11)  # S5, S9, S12: the states that see the paper's goal
+
+
+def table_one_structure(lattice: Lattice, percent: np.ndarray) -> dict:
+    """The three properties of Table I that the paper states (Sec. III.B), measured on a table.
+
+    stay only where the goal is seen; every move off the lattice below 0.5 %; from each state
+    one step from S9 or S12, the move into it above 70 %.
+    """
+    percent = np.asarray(percent)
+    stays = percent[lattice.stay_actions].sum(axis=0)
+    into = []
+    for goal in (8, 11):
+        for state, action in zip(*np.nonzero(lattice.neighbours == goal)):
+            if state != goal:
+                into.append(float(percent[action, state]))
+    return {
+        "stay_states": [lattice.state_names[s] for s in np.flatnonzero(stays > 0)],
+        "stay_only_where_goal_seen": set(np.flatnonzero(stays > 0)) <= set(GOAL_STATES),
+        "max_off_lattice_percent": float(percent[(lattice.neighbours == -1).T].max()),
+        "min_into_goal_percent": min(into),
+    }
