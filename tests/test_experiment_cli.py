@@ -17,3 +17,15 @@ def test_experiment_planar_writes_table_and_theta(tmp_path):
     theta = json.loads((tmp_path / "theta.json").read_text())
     assert len(theta["final_theta"]) == 150 and len(theta["mean_theta"]) == 1501
     assert "mean absolute difference" in proc.stdout
+
+
+def test_snapshot_then_experiment_on_its_features(tmp_path):
+    snap = subprocess.run([sys.executable, "-m", "tendril", "snapshot", "--scenario", "planar", "--out",
+                           str(tmp_path / "snap")], capture_output=True, text=True, timeout=180)
+    assert snap.returncode == 0, snap.stderr
+    assert "3 see the goal" in snap.stdout
+    run = subprocess.run([sys.executable, "-m", "tendril", "experiment", "planar", "--features",
+                          str(tmp_path / "snap" / "features.json"), "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "stay only in S5, S9, S12" in run.stdout
