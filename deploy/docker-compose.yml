@@ -1,0 +1,182 @@
+# Tendril as containers: a Zenoh router, simulated robots, a learner and the
+# API gateway (docs/deploy.md). From the repository root:
+#
+#   cp deploy/.env.example deploy/.env      # then set TENDRIL_API_TOKEN in it
+#   docker compose -f deploy/docker-compose.yml up --build
+#   docker compose -f deploy/docker-compose.yml up --scale robot_sim=4
+#
+# Compose reads deploy/.env (the folder of this file) for the ${...} below.
+# tests/deploy/ checks this file against the compose specification and the
+# services' real settings, and starts the same commands as plain processes.
+name: tendril
+
+# What the three Tendril services share: one image built from deploy/Dockerfile
+# with the repository root as the build context.
+x-tendril: &tendril
+  image: ${TENDRIL_IMAGE:-tendril:local}
+  build:
+    context: ..
+    dockerfile: deploy/Dockerfile
+  # a real PID 1 (tini): forwards SIGTERM to the service and reaps children
+  init: true
+  restart: unless-stopped
+
+services:
+  router:
+    # The official zenohd image, at the version of eclipse-zenoh that the
+    # services use (pyproject.toml pins it); its entrypoint is zenohd.
+    image: eclipse/zenoh:1.10.2
+    command: ["-c", "/etc/zenoh/router.json5"]
+    volumes:
+      - type: bind
+        source: ./zenoh-router.json5
+        target: /etc/zenoh/router.json5
+        read_only: true
+    ports:
+      # loopback by default: robots on this machine may join; set
+      # TENDRIL_ROUTER_PUBLISH=0.0.0.0:7447 to let real robots elsewhere in
+      # (anyone who reaches the port can command the robots).
+      - "${TENDRIL_ROUTER_PUBLISH:-127.0.0.1:7447}:7447"
+    # as zenoh's own docs run it (`docker run --init`): PID 1 ignores a SIGTERM
+    # it has no handler for, so without init `docker stop` would wait for SIGKILL
+    init: true
+    restart: unless-stopped
+    healthcheck:
+      # the router's REST plugin, on the container's loopback (zenoh-router.json5),
+      # answers from the router's admin space; busybox wget is in the image
+      test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:8000/@/local/router"]
+      interval: 30s
+      timeout: 5s
+      retries: 3
+      start_period: 10s
+
+  robot_sim:
+    <<: *tendril
+    command: ["tendril", "sim"]
+    environment:
+      TENDRIL_ROUTER_ENDPOINT: tcp/router:7447
+      # @hostname: each container serves one robot named after its own host
+      # name (Docker's container id), so `--scale robot_sim=N` gives N robots.
+      TENDRIL_ROBOTS: ${TENDRIL_ROBOTS:-@hostname}
+      TENDRIL_SCENARIO: ${TENDRIL_SCENARIO:-planar}
+      # the emulated link, per deployment: none, lan, gateway, gateway-fast;
+      # the five below override single fields of it (empty: the profile's value)
+      TENDRIL_LINK_PROFILE: ${TENDRIL_LINK_PROFILE:-none}
+      TENDRIL_DELAY_MS: ${TENDRIL_DELAY_MS:-}
+      TENDRIL_JITTER_MS: ${TENDRIL_JITTER_MS:-}
+      TENDRIL_LOSS: ${TENDRIL_LOSS:-}
+      TENDRIL_DUPLICATE: ${TENDRIL_DUPLICATE:-}
+      TENDRIL_REORDER: ${TENDRIL_REORDER:-}
+    depends_on:
+      router:
+        condition: service_healthy
+    healthcheck:
+      # every robot of this container answers on tendril/<id>/info through the
+      # router (the check resolves @hostname in the same container, so to the same id)
+      test:
+        - CMD
+        - python
+        - -c
+        - |
+          import sys
+          from tendril.settings import load_settings
+          from tendril.wire import RobotInfo, robot_keys
+          from tendril.zenoh_config import open_session
+          settings = load_settings()
+          session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=5)
+          def answers(robot):
+              for reply in session.get(robot_keys(robot).info, timeout=5):
+                  if reply.ok is None:
+                      return False
+                  return RobotInfo.model_validate_json(reply.ok.payload.to_bytes()).robot == robot
+              return False
+          healthy = all(answers(robot) for robot in settings.robots)
+          session.close()
+          sys.exit(0 if healthy else 1)
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      # importing SAPIEN and setting up the CPU renderer take a while
+      start_period: 60s
+
+  learner:
+    <<: *tendril
+    command: ["tendril", "learner"]
+    environment:
+      TENDRIL_ROUTER_ENDPOINT: tcp/router:7447
+      TENDRIL_RUNS_DIR: /var/lib/tendril/runs
+      TENDRIL_API_URL: http://api:8000
+      TENDRIL_API_TOKEN: ${TENDRIL_API_TOKEN:?set TENDRIL_API_TOKEN in deploy/.env (see deploy/.env.example)}
+    volumes:
+      # checkpoints: a restarted learner resumes its unfinished runs from them
+      - runs:/var/lib/tendril/runs
+    depends_on:
+      router:
+        condition: service_healthy
+      # uploads to the gateway are retried, so the learner need not wait for it
+      api:
+        condition: service_started
+    # a stopped learner cancels its runs and writes their checkpoints first
+    stop_grace_period: 30s
+    healthcheck:
+      # a query with no job in it: a learner answers it (with an error) and
+      # starts nothing; no answer means no learner behind the router
+      test:
+        - CMD
+        - python
+        - -c
+        - |
+          import sys
+          from tendril.settings import load_settings
+          from tendril.wire import LEARNER_JOBS_KEY
+          from tendril.zenoh_config import open_session
+          settings = load_settings()
+          session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=5)
+          answered = any(True for _ in session.get(LEARNER_JOBS_KEY, timeout=5))
+          session.close()
+          sys.exit(0 if answered else 1)
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 30s
+
+  api:
+    <<: *tendril
+    command: ["tendril", "api"]
+    environment:
+      TENDRIL_API_TOKEN: ${TENDRIL_API_TOKEN:?set TENDRIL_API_TOKEN in deploy/.env (see deploy/.env.example)}
+      TENDRIL_API_READ_TOKEN_REQUIRED: ${TENDRIL_API_READ_TOKEN_REQUIRED:-false}
+      # all interfaces of the container, or the published port reaches nothing
+      TENDRIL_API_HOST: 0.0.0.0
+      TENDRIL_API_PORT: "8000"
+      TENDRIL_DB: /var/lib/tendril/registry/registry.db
+      # training runs go to the learner through the router
+      TENDRIL_ROUTER_ENDPOINT: tcp/router:7447
+    volumes:
+      - registry:/var/lib/tendril/registry
+    ports:
+      - "${TENDRIL_API_PUBLISH:-8000}:8000"
+    depends_on:
+      router:
+        condition: service_healthy
+    healthcheck:
+      test:
+        - CMD
+        - python
+        - -c
+        - |
+          import json, sys, urllib.request
+          from tendril.api.settings import load_api_settings
+          port = load_api_settings().api_port
+          with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=5) as response:
+              sys.exit(0 if json.load(response)["status"] == "ok" else 1)
+      interval: 30s
+      timeout: 10s
+      retries: 3
+      start_period: 20s
+
+volumes:
+  # the policy registry (SQLite); back it up with the api stopped
+  registry:
+  # the learner's checkpoints and finished runs
+  runs:
