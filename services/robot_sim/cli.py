@@ -45,7 +45,7 @@ def router(
 
 def sim(
     robot: Annotated[
-        list[str] | None, typer.Option("--robot", help="robot id to serve (repeatable); default tendril-1")
+        list[str] | None, typer.Option("--robot", help="robot id to serve (repeatable; @hostname for this host's name); default tendril-1")
     ] = None,
     scenario: Annotated[str | None, typer.Option(help="built-in scenario name or JSON file; default planar")] = None,
     connect: Annotated[str | None, typer.Option(help="router endpoint; default tcp/127.0.0.1:7447")] = None,
