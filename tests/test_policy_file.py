@@ -34,6 +34,8 @@ def test_policy_file_round_trips_and_reproduces_the_table(planar, paper_env):
     (lambda d: d["memory"].update(blocked=[[99, 0]]), "outside"),
     (lambda d: d["table"].update(percent=[[0.0] * 15] * 5), "6 rows"),
     (lambda d: d.update(format="pickle"), "format"),
+    (lambda d: d.update(thumbnails={"S99": "iVBORw0KGgo="}), "S99"),
+    (lambda d: d.update(thumbnails={"S1": "bm90IGEgcG5n"}), "base64 PNG"),
 ])
 def test_bad_policy_files_are_rejected(planar, paper_env, mutate, message):
     _, policy = make_policy(planar, paper_env)

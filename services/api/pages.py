@@ -74,6 +74,27 @@ def action_table(policy: PolicyFile) -> str:
             f'<tbody>{"".join(rows)}</tbody></table>')
 
 
+def camera_views(policy: PolicyFile) -> str:
+    """The tip camera's view of each state, in the state graph's grid (Fig. 2's pictures)."""
+    if not policy.thumbnails:
+        return ""
+    shape = policy.scenario.lattice().shape
+    half = max(1, len(shape) // 2)
+    columns = int(np.prod(shape[half:]))
+    cells = []
+    for name, s_obj in zip(policy.table.states, policy.memory.S_obj):
+        image = policy.thumbnails.get(name)
+        picture = (f'<img src="data:image/png;base64,{image}" alt="tip camera at {name}">' if image
+                   else '<div class="no-view">not seen</div>')
+        goal = " goal" if s_obj else ""
+        caption = f"{name}" + (f" · S_obj {s_obj:.2f}" if s_obj else "")
+        cells.append(f'<figure class="view{goal}">{picture}<figcaption>{caption}</figcaption></figure>')
+    return (f'<h2>Tip-camera views</h2><p class="caption">What the robot showed the learner in each state, '
+            f'in the same grid; states that see the goal are outlined.</p>'
+            f'<div class="card"><div class="views" style="grid-template-columns: repeat({columns}, 1fr)">'
+            f'{"".join(cells)}</div></div>')
+
+
 def policy_page(meta: PolicyMeta, labels: Labels, policy: PolicyFile) -> str:
     n = len(policy.table.states)
     body = f"""
@@ -92,6 +113,7 @@ are the probability of staying.</p>
 <div class="legend-row"><span><span class="swatch goal"></span>goal in view (S_obj &gt; 0)</span>
 <span><span class="swatch"></span>observed, no goal</span><span><span class="swatch unseen"></span>never observed</span>
 <span><span class="swatch arrow"></span>move probability 0 → 100%</span></div></div>
+{camera_views(policy)}
 <h2>Convergence of θ</h2>
 <p class="caption">The mean of θ over the executions at each iteration.</p>
 <div class="card">{theta_plot(policy)}</div>

@@ -17,6 +17,7 @@ link:
 
 from __future__ import annotations
 
+import base64
 import functools
 import logging
 import threading
@@ -86,13 +87,16 @@ class RemoteExecution:
         self.history: list[list[float]] = []
         self.snapshot: dict | None = None  # the latest consistent to_dict(), taken by the owning thread
         self.snapshot_at = 0.0
+        self.images: dict[str, str] = {}  # state -> base64 PNG of its first view: the policy's thumbnails
         if saved is not None:
             self.agent = QAC.from_dict(self.lattice, self.learning, saved["agent"])
             self.history = saved["history"]
+            self.images = dict(saved.get("images", {}))
 
     def to_dict(self) -> dict:
         return {"index": self.spec.index, "start_state": self.spec.start_state, "robot": self.robot,
                 "agent": self.agent.to_dict() if self.agent else None, "history": list(self.history),
+                "images": dict(self.images),
                 "done": self.done}
 
     @property
@@ -128,6 +132,9 @@ class RemoteExecution:
         self.history = [self.agent.theta.tolist()]
 
     def _features(self, reply: StepReply) -> tuple[float, float]:
+        name = self.lattice.state_names[reply.meta.state]
+        if name not in self.images:
+            self.images[name] = base64.b64encode(reply.png).decode()
         return png_features(reply.png, self.scenario.segmentation)
 
     def _command(self, op: str, **fields) -> StepReply:

@@ -98,5 +98,9 @@ def policy_from_records(scenario: Scenario, config: RunConfig, records: list[dic
         iterations=config.iterations, executions=len(records), robot=sorted({r["robot"] for r in records}),
         link_profile=link.profile, warm_start_from=config.warm_start_from, started_at=started, finished_at=utc_now(),
     )
+    thumbnails: dict[str, str] = {}
+    for record in records:
+        for name, image in record.get("images", {}).items():
+            thumbnails.setdefault(name, image)
     return build_policy_file(scenario, thetas, ws, memories, config.starts, [a["state"] for a in agents],
-                             history, provenance)
+                             history, provenance, thumbnails)

@@ -8,6 +8,8 @@ iteration, and where it all came from (provenance).
 
 from __future__ import annotations
 
+import base64
+import binascii
 from datetime import datetime, timezone
 from typing import Literal
 
@@ -20,6 +22,14 @@ from .core.qac import policy_table
 from .core.scenario import Scenario
 
 FORMAT = "tendril.policy/1"
+MAX_THUMBNAIL_CHARS = 65_536
+
+
+def _is_png(text: str) -> bool:
+    try:
+        return base64.b64decode(text, validate=True).startswith(b"\x89PNG\r\n\x1a\n")
+    except (ValueError, binascii.Error):
+        return False
 Vec3 = tuple[float, float, float]
 
 
@@ -77,6 +87,8 @@ class PolicyFile(Frozen):
     table: ActionTable
     executions: list[Execution] = Field(min_length=1)
     theta_history: list[Vec3] = Field(default_factory=list, description="mean theta against iteration")
+    thumbnails: dict[str, str] = Field(default_factory=dict,
+                                       description="state name -> base64 PNG of the tip camera's view, as the robot sent it")
     provenance: Provenance
 
     @model_validator(mode="after")
@@ -101,6 +113,11 @@ class PolicyFile(Frozen):
             raise ValueError(f"table.percent must be {a} rows (actions) x {n} columns (states)")
         if any(e.start_state >= n or e.final_state >= n for e in self.executions):
             raise ValueError(f"execution states must lie in 0..{n - 1}")
+        for name, image in self.thumbnails.items():
+            if name not in t.states:
+                raise ValueError(f"thumbnails names state {name!r}, not one of the lattice's")
+            if len(image) > MAX_THUMBNAIL_CHARS or not _is_png(image):
+                raise ValueError(f"thumbnail of {name} is not a base64 PNG of at most {MAX_THUMBNAIL_CHARS} characters")
         return self
 
     def feature_memory(self) -> FeatureMemory:
@@ -132,7 +149,7 @@ def merged_memory(memories: list[FeatureMemory]) -> FeatureMemory:
 
 def build_policy_file(scenario: Scenario, thetas: np.ndarray, ws: np.ndarray, memories: list[FeatureMemory],
                       start_states: list[int], final_states: list[int], theta_history: np.ndarray | None,
-                      provenance: Provenance) -> PolicyFile:
+                      provenance: Provenance, thumbnails: dict[str, str] | None = None) -> PolicyFile:
     """Assemble a policy file from K executions' final state."""
     lat = scenario.lattice()
     tables = np.stack([policy_table(lat, m, t) for m, t in zip(memories, thetas)])
@@ -153,6 +170,7 @@ def build_policy_file(scenario: Scenario, thetas: np.ndarray, ws: np.ndarray, me
         executions=[Execution(theta=tuple(map(float, t)), w=tuple(map(float, w)), start_state=int(s0), final_state=int(s1))
                     for t, w, s0, s1 in zip(thetas, ws, start_states, final_states)],
         theta_history=history,
+        thumbnails=thumbnails or {},
         provenance=provenance,
     )
 

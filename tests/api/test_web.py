@@ -1,5 +1,6 @@
 """The web page: the policy list, and one policy's state graph (Fig. 2), theta plot and Table I."""
 
+import base64
 import os
 import re
 from pathlib import Path
@@ -78,10 +79,24 @@ def test_a_large_lattice_gets_a_nested_grid(client, spatial):
     assert "kept no theta history" in html
 
 
+def rendered_thumbnails(scenario) -> dict[str, str]:
+    """The tip camera's view of every state, as base64 PNGs, from the real scene."""
+    from tendril.robot_sim.commands import encode_png
+    from tendril.robot_sim.scene import TendrilScene
+
+    views = {}
+    with TendrilScene(scenario) as scene:
+        for state, name in enumerate(scene.lattice.state_names):
+            scene.set_state(state)
+            views[name] = base64.b64encode(encode_png(scene.render())).decode()
+    return views
+
+
 def test_the_page_in_a_real_browser(tmp_path):
     """Chromium renders the page from `tendril api`; TENDRIL_UPDATE_SCREENSHOT=1 refreshes docs/web_page.png."""
     port = free_port()
     policy = train_policy(iterations=1500, starts=tuple(range(15)), run_id="table-i-seed-0")
+    policy = policy.model_copy(update={"thumbnails": rendered_thumbnails(policy.scenario)})
     with gateway_process(tmp_path / "registry.db", port), sync_playwright() as pw:
         base = f"http://127.0.0.1:{port}"
         reply = httpx.post(f"{base}/policies", content=policy.model_dump_json(),
@@ -97,6 +112,7 @@ def test_the_page_in_a_real_browser(tmp_path):
         assert page.locator("svg.state-graph g.move").count() == planar_moves()
         assert page.locator("svg.state-graph g.state.goal").count() == 3
         assert page.locator("svg.theta-plot polyline").count() == 3
+        assert page.locator(".views img").count() == 15 and page.locator(".views figure.goal").count() == 3
         box = page.locator("svg.state-graph").bounding_box()
         assert box["width"] > 600 and box["height"] > 300  # drawn, not collapsed
         target = SCREENSHOT if os.environ.get("TENDRIL_UPDATE_SCREENSHOT") == "1" else tmp_path / "web_page.png"

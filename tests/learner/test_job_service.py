@@ -46,6 +46,8 @@ def test_a_job_runs_to_a_policy_with_progress(session, learner):
     assert any(s.status == "running" for s in seen)
     policy = PolicyFile.model_validate_json((learner / "job-1" / "policy.json").read_text())
     assert policy.provenance.run_id == "job-1" and policy.provenance.executions == 2
+    seen = {name for name, s in zip(policy.table.states, policy.memory.S_obj) if s is not None}
+    assert set(policy.thumbnails) == seen  # the robot's view of every state the learner saw
 
 
 def test_bad_jobs_are_refused_and_the_learner_keeps_serving(session, learner):
