@@ -73,26 +73,7 @@ services:
     healthcheck:
       # every robot of this container answers on tendril/<id>/info through the
       # router (the check resolves @hostname in the same container, so to the same id)
-      test:
-        - CMD
-        - python
-        - -c
-        - |
-          import sys
-          from tendril.settings import load_settings
-          from tendril.wire import RobotInfo, robot_keys
-          from tendril.zenoh_config import open_session
-          settings = load_settings()
-          session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=5)
-          def answers(robot):
-              for reply in session.get(robot_keys(robot).info, timeout=5):
-                  if reply.ok is None:
-                      return False
-                  return RobotInfo.model_validate_json(reply.ok.payload.to_bytes()).robot == robot
-              return False
-          healthy = all(answers(robot) for robot in settings.robots)
-          session.close()
-          sys.exit(0 if healthy else 1)
+      test: ["CMD", "tendril", "health", "sim"]
       interval: 30s
       timeout: 15s
       retries: 3
@@ -119,22 +100,9 @@ services:
     # a stopped learner cancels its runs and writes their checkpoints first
     stop_grace_period: 30s
     healthcheck:
-      # a query with no job in it: a learner answers it (with an error) and
-      # starts nothing; no answer means no learner behind the router
-      test:
-        - CMD
-        - python
-        - -c
-        - |
-          import sys
-          from tendril.settings import load_settings
-          from tendril.wire import LEARNER_JOBS_KEY
-          from tendril.zenoh_config import open_session
-          settings = load_settings()
-          session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=5)
-          answered = any(True for _ in session.get(LEARNER_JOBS_KEY, timeout=5))
-          session.close()
-          sys.exit(0 if answered else 1)
+      # this container's learner answers on tendril/learner/<its @hostname id>/alive,
+      # so with several learners each check asks its own
+      test: ["CMD", "tendril", "health", "learner"]
       interval: 30s
       timeout: 15s
       retries: 3
@@ -160,16 +128,8 @@ services:
       router:
         condition: service_healthy
     healthcheck:
-      test:
-        - CMD
-        - python
-        - -c
-        - |
-          import json, sys, urllib.request
-          from tendril.api.settings import load_api_settings
-          port = load_api_settings().api_port
-          with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=5) as response:
-              sys.exit(0 if json.load(response)["status"] == "ok" else 1)
+      # GET /health on the port the gateway listens on (TENDRIL_API_PORT)
+      test: ["CMD", "tendril", "health", "api"]
       interval: 30s
       timeout: 10s
       retries: 3

@@ -91,9 +91,11 @@ def learner(
     settings = load_settings(router_endpoint=connect, runs_dir=None if runs_dir is None else str(runs_dir),
                              api_url=api_url)
     session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s)
-    service = LearnerService(session, Path(settings.runs_dir), PolicyUploader(settings.api_url, settings.api_token))
+    service = LearnerService(session, Path(settings.runs_dir), PolicyUploader(settings.api_url, settings.api_token),
+                             settings.learner_id)
     target = f", uploading to {settings.api_url}" if settings.api_url else ""
-    print(f"tendril learner ready: jobs on {LEARNER_JOBS_KEY} via {settings.router_endpoint}{target}", flush=True)
+    print(f"tendril learner ready: {settings.learner_id}, jobs on {LEARNER_JOBS_KEY} via {settings.router_endpoint}"
+          f"{target}", flush=True)
     try:
         wait_for_stop_signal()
     finally:

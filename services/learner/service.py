@@ -27,6 +27,7 @@ from tendril.wire import (
     LEARNER_JOBS_KEY,
     RunStatus,
     TrainJob,
+    learner_alive_key,
     parse_train_job,
     run_cancel_key,
     run_status_key,
@@ -66,12 +67,16 @@ class PolicyUploader:
 
 
 class LearnerService:
-    def __init__(self, session, runs_dir: Path, uploader: PolicyUploader):
+    def __init__(self, session, runs_dir: Path, uploader: PolicyUploader, learner_id: str):
         self.session, self.runs_dir, self.uploader = session, runs_dir, uploader
         self._runs: dict[str, object] = {}
         self._lock = threading.Lock()
         self._jobs = session.declare_queryable(LEARNER_JOBS_KEY, self._on_job)
         self._cancels = session.declare_subscriber(run_cancel_key("*"), self._on_cancel)
+        self._alive = session.declare_queryable(
+            learner_alive_key(learner_id),
+            lambda query: query.reply(learner_alive_key(learner_id), json.dumps({"learner": learner_id,
+                                                                               "runs": len(self._runs)})))
         self._threads: list[threading.Thread] = []
         self._resume_unfinished()
 
@@ -84,6 +89,7 @@ class LearnerService:
             thread.join(10)
         self._jobs.undeclare()
         self._cancels.undeclare()
+        self._alive.undeclare()
 
     def _on_job(self, query) -> None:
         try:

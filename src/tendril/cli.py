@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "tendril.learner.cli",
     "tendril.api.cli",
     "tendril.up",
+    "tendril.health",
 )
 
 

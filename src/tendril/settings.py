@@ -59,7 +59,9 @@ class Settings(BaseSettings):
     scenario: str = "planar"
     seed: int | None = None
 
-    # the learner: where it keeps checkpoints, and the gateway it uploads policies to
+    # the learner: its id (for its health check), where it keeps checkpoints, and the
+    # gateway it uploads policies to
+    learner_id: str = HOSTNAME_ROBOT_ID
     runs_dir: str = ".tendril/runs"
     api_url: str | None = None
     api_token: str | None = None
@@ -82,6 +84,14 @@ class Settings(BaseSettings):
             except InputError as exc:
                 raise ValueError(str(exc)) from None
         return value
+
+    @field_validator("learner_id")
+    @classmethod
+    def _learner_id(cls, value: str) -> str:
+        try:
+            return check_robot_id(hostname_robot_id() if value == HOSTNAME_ROBOT_ID else value)
+        except InputError as exc:
+            raise ValueError(str(exc)) from None
 
     @field_validator("robots")
     @classmethod

@@ -240,6 +240,11 @@ LEARNER_JOBS_KEY = f"{KEY_ROOT}/learner/jobs"  # queryable: a TrainJob in, an ac
 RUN_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$"
 
 
+def learner_alive_key(learner_id: str) -> str:
+    """A learner's own queryable: it answers while it serves (its health check asks here)."""
+    return f"{KEY_ROOT}/learner/{check_robot_id(learner_id)}/alive"
+
+
 def run_status_key(run_id: str) -> str:
     """Where a learner puts the RunStatus of a run ("*" for all runs)."""
     return f"{KEY_ROOT}/learner/runs/{run_id}/status"

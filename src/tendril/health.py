@@ -1,0 +1,82 @@
+"""`tendril health sim|learner|api`: exit 0 when the service of this host answers, 1 with the reason.
+
+For container healthchecks: each check asks the service itself, through the
+same router or port it serves on, not merely whether its process exists.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+health_app = typer.Typer(no_args_is_help=True, help="Check that a service answers (for healthchecks).")
+
+
+def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+    app.add_typer(health_app, name="health")
+
+
+def _verdict(problems: list[str]) -> None:
+    if problems:
+        print("unhealthy: " + "; ".join(problems), file=sys.stderr)
+        raise typer.Exit(1)
+    print("healthy")
+
+
+@health_app.command("sim")
+def sim(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1)) -> None:
+    """Every robot of this host (TENDRIL_ROBOTS, @hostname resolved) answers on its info key."""
+    from .robot_client import NoReply, RobotClient
+    from .settings import load_settings
+    from .zenoh_config import open_session
+
+    settings = load_settings()
+    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=timeout_s)
+    problems = []
+    try:
+        for robot in settings.robots:
+            client = RobotClient(session, robot)
+            try:
+                if client.info(timeout_s=timeout_s).robot != robot:
+                    problems.append(f"{robot} answered with another id")
+            except NoReply:
+                problems.append(f"robot {robot} does not answer")
+            finally:
+                client.close()
+    finally:
+        session.close()
+    _verdict(problems)
+
+
+@health_app.command("learner")
+def learner(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1)) -> None:
+    """This host's learner (TENDRIL_LEARNER_ID, @hostname resolved) answers on its alive key."""
+    from .settings import load_settings
+    from .wire import learner_alive_key
+    from .zenoh_config import open_session
+
+    settings = load_settings()
+    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=timeout_s)
+    try:
+        answered = any(r.ok is not None for r in session.get(learner_alive_key(settings.learner_id),
+                                                             timeout=timeout_s))
+    finally:
+        session.close()
+    _verdict([] if answered else [f"learner {settings.learner_id} does not answer"])
+
+
+@health_app.command("api")
+def api(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1)) -> None:
+    """The gateway on this host (TENDRIL_API_PORT) answers GET /health with status ok."""
+    import httpx
+
+    from .api.settings import load_api_settings
+
+    port = load_api_settings().api_port
+    try:
+        ok = httpx.get(f"http://127.0.0.1:{port}/health", timeout=timeout_s).json().get("status") == "ok"
+    except (httpx.HTTPError, ValueError) as exc:
+        _verdict([f"no gateway on port {port}: {exc}"])
+        return
+    _verdict([] if ok else ["the gateway's /health is not ok"])
