@@ -73,4 +73,5 @@ def open_session(
     except zenoh.ZError as exc:
         where = f"connect to {', '.join(connect)}" if connect else f"listen on {', '.join(listen)}"
         reason = str(exc).split(" at /")[0]  # drop the Rust source location
-        raise InputError(f"zenoh {mode} cannot {where}: {reason}") from None
+        hint = "; is a router running there? (`tendril router --listen ENDPOINT`)" if connect and mode == "client" else ""
+        raise InputError(f"zenoh {mode} cannot {where}: {reason}{hint}") from None
