@@ -52,6 +52,7 @@ def gateway(steps: int, k: int) -> None:
 
         def stepper(robot: str) -> None:
             client = RobotClient(session, robot, retransmit_s=retransmit_after(link), attempts=20)
+            client.reset(7)  # a robot takes steps only from the run that placed it
             for i in range(steps):
                 t0 = time.perf_counter()
                 client.step(5 if i % 2 == 0 else 3)  # right, left: real moves

@@ -69,5 +69,7 @@ class ZenohDispatcher:
                 runs.finish(status.run_id, status.policy_id, None)
             elif status.status == "failed":
                 runs.finish(status.run_id, None, status.error or "the learner failed")
+            elif status.status == "cancelled":  # already so if the gateway asked; else the learner did
+                runs.finish(status.run_id, None, "the learner cancelled the run")
         except LookupError:
             log.warning("a status for run %s, which this gateway does not know", status.run_id)

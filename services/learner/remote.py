@@ -105,6 +105,10 @@ class RemoteExecution:
 
     def run(self, on_step=None) -> QAC:
         """Run to the end (or until ``stop``); ``on_step(self)`` after each iteration."""
+        try:  # time resends by this robot's own link, which may differ from the others'
+            self.client.retransmit_s = retransmit_after(self.client.info(timeout_s=5.0).link)
+        except NoReply:
+            pass  # the first command's wait for the robot will say so
         if self.agent is None:
             self._start()
         else:
@@ -147,13 +151,21 @@ class RemoteExecution:
                 if op == "step":  # the robot may have restarted anywhere: put it back first
                     self._command("goto", state=self.agent.state)
             except CommandFailed as exc:
+                if exc.code == "unsynchronised" and op == "step":
+                    # the robot restarted, or another run moved it: it applied nothing; put it back
+                    log.warning("robot %s lost track of this run; resynchronising at state %s", self.robot,
+                                self.agent.state)
+                    self._command("goto", state=self.agent.state)
+                    continue
                 raise RuntimeError(f"robot {self.robot} refused {op} {fields}: {exc}") from None
 
     def _wait_for_robot(self) -> None:
         log.warning("robot %s is not answering; waiting for it to come back", self.robot)
         while not self.stop.is_set():
             try:
-                self.client.info(timeout_s=1.0)
+                info = self.client.info(timeout_s=1.0)
+                # the robot's link may have changed while it was away: time resends by the new one
+                self.client.retransmit_s = retransmit_after(info.link)
                 log.warning("robot %s is back; resynchronising at state %s", self.robot,
                             None if self.agent is None else self.agent.state)
                 return

@@ -92,6 +92,7 @@ class RemoteRun:
         finished = not self.stop.is_set()
         self.stop.set()
         writer.join()
+        self._write_live()  # the last progress of a cancelled or failed run, for its resume
         if self._errors:
             raise self._errors[0]
         if not finished:
@@ -108,14 +109,15 @@ class RemoteRun:
             except queue.Empty:
                 return
             spec = ExecutionSpec(k, self.config.starts[k])
-            execution = RemoteExecution(self.session, robot, self.config.scenario, self.config.seed, spec,
-                                        self.config.run_id, self.incarnation, self.link, self.config.iterations,
-                                        self.config.theta0, saved_live.get(k), self.stop,
-                                        convergence=self.config.patience and (self.config.patience, self.config.tolerance))
-            with self._lock:
-                self._live[k] = execution
-            execution.snapshot = saved_live.get(k)
+            execution = None
             try:
+                execution = RemoteExecution(
+                    self.session, robot, self.config.scenario, self.config.seed, spec, self.config.run_id,
+                    self.incarnation, self.link, self.config.iterations, self.config.theta0, saved_live.get(k),
+                    self.stop, convergence=self.config.patience and (self.config.patience, self.config.tolerance))
+                execution.snapshot = saved_live.get(k)  # before it is live: no checkpoint may leave it out
+                with self._lock:
+                    self._live[k] = execution
                 agent = execution.run(on_step=self._on_step)
                 self._finish(k, execution, agent)
             except Cancelled:
@@ -125,7 +127,8 @@ class RemoteRun:
                 self._errors.append(exc)
                 return
             finally:
-                execution.close()
+                if execution is not None:
+                    execution.close()
 
     def _on_step(self, execution: RemoteExecution) -> None:
         # Snapshots are taken here, by the thread that owns the agent, so none is half-updated.

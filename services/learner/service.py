@@ -71,17 +71,20 @@ class LearnerService:
         self.session, self.runs_dir, self.uploader = session, runs_dir, uploader
         self._runs: dict[str, object] = {}
         self._lock = threading.Lock()
+        self._closing = False
+        self._threads: list[threading.Thread] = []
+        self._resume_unfinished()  # before taking jobs, so a resumed run cannot be started twice
         self._jobs = session.declare_queryable(LEARNER_JOBS_KEY, self._on_job)
         self._cancels = session.declare_subscriber(run_cancel_key("*"), self._on_cancel)
         self._alive = session.declare_queryable(
             learner_alive_key(learner_id),
             lambda query: query.reply(learner_alive_key(learner_id), json.dumps({"learner": learner_id,
                                                                                "runs": len(self._runs)})))
-        self._threads: list[threading.Thread] = []
-        self._resume_unfinished()
 
     def close(self) -> None:
+        """Stop: runs under way keep their checkpoints and job files, and resume at the next start."""
         with self._lock:
+            self._closing = True
             runs = list(self._runs.values())
         for run in runs:
             run.cancel()
@@ -95,13 +98,14 @@ class LearnerService:
         try:
             job = parse_train_job(query.payload.to_bytes() if query.payload is not None else b"")
             load_scenario(job.scenario)
+            self._start(job)  # a run already under way is acknowledged, not started again
         except InputError as exc:
             query.reply_err(json.dumps({"error": str(exc)}))
             return
-        with self._lock:
-            known = job.run_id in self._runs
-        if not known:
-            self._start(job)
+        except Exception as exc:  # whatever failed, the sender must hear it, not time out
+            log.error("could not start job: %s", exc)
+            query.reply_err(json.dumps({"error": f"the learner could not start the run: {exc}"}))
+            return
         query.reply(LEARNER_JOBS_KEY, json.dumps({"accepted": job.run_id}))
 
     def _on_cancel(self, sample) -> None:
@@ -113,10 +117,12 @@ class LearnerService:
             run.cancel()
 
     def _start(self, job: TrainJob) -> None:
+        with self._lock:  # check and claim in one step: one thread per run, however often it is sent
+            if job.run_id in self._runs:
+                return
+            self._runs[job.run_id] = _Placeholder()
         write_json(self.runs_dir / job.run_id / "job.json", json.loads(job.model_dump_json()))
         thread = threading.Thread(target=self._run, args=(job,), name=f"job-{job.run_id}", daemon=True)
-        with self._lock:
-            self._runs[job.run_id] = _Placeholder()
         self._threads.append(thread)
         thread.start()
 
@@ -141,6 +147,7 @@ class LearnerService:
                 run.cancel()
 
         total = job.iterations * job.executions
+        keep_job = False
         try:
             scenario = load_scenario(job.scenario)
             policy = train(self.session, scenario, job.robots, iterations=job.iterations, seed=job.seed,
@@ -153,7 +160,11 @@ class LearnerService:
             log.warning("run %s finished: theta %s, policy %s", job.run_id, np.round(policy.theta, 3).tolist(),
                         policy_id)
         except Cancelled:
-            status("cancelled", 0, total)
+            if self._closing:  # the learner stops, not the run: it resumes at the next start
+                log.warning("run %s paused; it resumes when the learner starts again", job.run_id)
+                keep_job = True
+            else:
+                status("cancelled", 0, total)
         except Exception as exc:  # reported to whoever started the run, and logged
             log.error("run %s failed: %s", job.run_id, exc)
             status("failed", 0, total, error=str(exc))
@@ -161,7 +172,8 @@ class LearnerService:
             publisher.undeclare()
             with self._lock:
                 self._runs.pop(job.run_id, None)
-            (self.runs_dir / job.run_id / "job.json").unlink(missing_ok=True)
+            if not keep_job:
+                (self.runs_dir / job.run_id / "job.json").unlink(missing_ok=True)
 
     def _resume_unfinished(self) -> None:
         for path in sorted(self.runs_dir.glob("*/job.json")):

@@ -72,7 +72,7 @@ def train(session, scenario: Scenario, robots: list[str], *, iterations: int, se
     starts = starts or [default_start(seed, k, n_states) for k in range(executions)]
     if len(starts) != executions or not all(0 <= s < n_states for s in starts):
         raise InputError(f"need {executions} start states within 0..{n_states - 1}, got {starts}")
-    robots = robots or serving_robots(session, scenario)
+    robots = list(dict.fromkeys(robots)) or serving_robots(session, scenario)  # one worker per robot
     link = check_robots(session, robots, scenario)
     run_id = run_id or new_run_id()
     config = RunConfig(run_id=run_id, scenario=scenario, seed=seed, iterations=iterations, starts=starts,

@@ -65,6 +65,7 @@ class CommandHandler:
         self.lattice = scene.lattice
         self.clock = clock
         self._replies: OrderedDict[tuple[str, int], Reply] = OrderedDict()
+        self._owner: str | None = None  # the run whose reset or goto placed the robot last
         self._cached_bytes = 0
 
     def handle(self, raw: bytes) -> Reply:
@@ -77,13 +78,27 @@ class CommandHandler:
         key = (command.run, command.seq)
         if key in self._replies:
             return self._replies[key]
+        if command.op == "step" and command.run != self._owner:
+            # A step only means something from the state its sender put the robot in: after
+            # a restart of either side, or another run's goto, it must resynchronise first.
+            error = ErrorReply(run=command.run, seq=command.seq, state=self.scene.state, code="unsynchronised",
+                               error=f"run {command.run!r} did not reset or goto this robot last; "
+                                     "send goto (or reset) first", stamp=self.clock())
+            return Reply(error.to_json(), None)
+        before = self.scene.state
         valid, reason = self._apply(command)
         meta = ReplyMeta(
             run=command.run, seq=command.seq, state=self.scene.state, valid=valid, reason=reason, stamp=self.clock()
         )
-        with RENDER_LOCK:
-            image = self.scene.render()
-        reply = Reply(meta.to_json(), encode_png(image))
+        try:
+            with RENDER_LOCK:
+                image = self.scene.render()
+            reply = Reply(meta.to_json(), encode_png(image))
+        except Exception:
+            self.scene.set_state(before)  # no reply, no move: a retransmission must find the robot unmoved
+            raise
+        if command.op != "step" and valid:
+            self._owner = command.run
         self._remember(key, reply)
         return reply
 

@@ -47,7 +47,7 @@ class Child:
         self.lines: deque[str] = deque(maxlen=200)
         self._log = open(log_path, "a") if log_path else None  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     env={**os.environ, **(env or {})}, start_new_session=True, bufsize=1)
+                                     errors="replace", env={**os.environ, **(env or {})}, start_new_session=True, bufsize=1)
         self._reader = threading.Thread(target=self._read, name=f"read-{name}", daemon=True)
         self._reader.start()
 

@@ -40,7 +40,11 @@ from .wire import (
 
 
 class CommandFailed(RuntimeError):
-    """The robot answered the command with an error (it was malformed or out of range)."""
+    """The robot answered the command with an error; ``code`` says which kind (wire.ErrorReply)."""
+
+    def __init__(self, message: str, code: str = "invalid") -> None:
+        super().__init__(message)
+        self.code = code
 
 
 class NoReply(TimeoutError):
@@ -136,10 +140,10 @@ class RobotClient:
 
     def close(self) -> None:
         """Stop listening; commands still waiting fail with NoReply."""
+        self._timers.close()  # first: a resend due now must not find the publisher gone
         for subscriber in self._subscribers:
             subscriber.undeclare()
         self._commands.undeclare()
-        self._timers.close()
         with self._lock:
             waiting, self._pending = list(self._pending.values()), {}
         for pending in waiting:
@@ -184,7 +188,7 @@ class RobotClient:
         # valid outcomes are taken from the camera, which carries the image too
         message = _read_meta(sample.payload.to_bytes())
         if isinstance(message, ErrorReply) and (pending := self._take(message.run, message.seq)):
-            pending.future.set_exception(CommandFailed(message.error))
+            pending.future.set_exception(CommandFailed(message.error, message.code))
 
     def _query(self, key: str, payload: bytes | None, timeout_s: float) -> bytes:
         for reply in self.session.get(key, payload=payload, timeout=timeout_s):

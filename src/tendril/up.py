@@ -85,7 +85,7 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
                       f"{', '.join(robot_ids)} (link {link_profile}), gateway {url}; logs in {data / 'logs'}")
         run = _post(client, "/runs", {"scenario": "planar", "robots": robot_ids, "iterations": iterations,
                                       "seed": seed, "executions": executions})
-        policy_id = _follow_run(client, run["id"], console, stop)
+        policy_id = _follow_run(client, run["id"], console, stop, group)
         table = _get(client, f"/policies/{policy_id}/table")
         console.print(f"learned policy {policy_id} fetched over REST ({url}/policies/{policy_id}/table), "
                       f"{time.monotonic() - started:.1f} s after start:")
@@ -93,8 +93,10 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
         console.print(f"web page: [bold]{url}/ui/policies/{policy_id}[/]   policy file: {url}/policies/{policy_id}/download")
         if exit_after_train:
             return
+        stop.serving = True
         console.print("serving; press Ctrl-C to stop every service")
-        stop.wait()
+        while not stop.wait(0.5):
+            _check_children(group)
         console.print("stopping")
 
 
@@ -104,11 +106,20 @@ def port_in_use(port: int) -> bool:
 
 
 def _stop_on_signals():
+    """SIGINT or SIGTERM: while starting, abort at once (the process group stops the children);
+    once serving, set the event the main loop waits on."""
     import threading
 
     stop = threading.Event()
+
+    def handler(*_):
+        already = stop.is_set()
+        stop.set()
+        if not getattr(stop, "serving", False) and not already:
+            raise KeyboardInterrupt
+
     for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+        signal.signal(signum, handler)
     return stop
 
 
@@ -117,9 +128,7 @@ def _wait_healthy(client, group, timeout_s: float = 60.0) -> None:
 
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        for child in group.children:
-            if child.proc.poll() is not None:
-                raise RuntimeError(f"{child.name} exited:\n" + "\n".join(child.lines))
+        _check_children(group)
         try:
             if client.get("/health").status_code == 200:
                 return
@@ -129,26 +138,43 @@ def _wait_healthy(client, group, timeout_s: float = 60.0) -> None:
     raise RuntimeError(f"the gateway did not answer /health within {timeout_s} s")
 
 
+def _check_children(group) -> None:
+    for child in group.children:
+        if child.proc.poll() is not None:
+            raise RuntimeError(f"{child.name} exited with code {child.proc.returncode}:\n" + "\n".join(child.lines))
+
+
 def _post(client, path: str, body: dict) -> dict:
-    response = client.post(path, json=body)
+    import httpx
+
+    try:
+        response = client.post(path, json=body)
+    except httpx.HTTPError as exc:
+        raise RuntimeError(f"POST {path}: the gateway does not answer ({exc})") from None
     if response.status_code >= 300:
         raise RuntimeError(f"POST {path} failed: {response.status_code} {response.text[:300]}")
     return response.json()
 
 
 def _get(client, path: str) -> dict:
-    response = client.get(path)
+    import httpx
+
+    try:
+        response = client.get(path)
+    except httpx.HTTPError as exc:
+        raise RuntimeError(f"GET {path}: the gateway does not answer ({exc})") from None
     if response.status_code >= 300:
         raise RuntimeError(f"GET {path} failed: {response.status_code} {response.text[:300]}")
     return response.json()
 
 
-def _follow_run(client, run_id: str, console: Console, stop) -> int:
+def _follow_run(client, run_id: str, console: Console, stop, group) -> int:
     from .experiments.cli import progress_bar
 
     with progress_bar(console) as bar:
         task = bar.add_task(f"training run {run_id} through the gateway", total=None)
         while not stop.is_set():
+            _check_children(group)
             run = _get(client, f"/runs/{run_id}")
             progress = run["progress"]
             if progress.get("total"):

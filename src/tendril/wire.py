@@ -123,6 +123,9 @@ class ErrorReply(_Message):
     seq: int | None = Field(None, description="the command's seq, if it could be read")
     state: int = Field(description="the robot's current state (unchanged)")
     error: str
+    code: Literal["invalid", "unsynchronised"] = Field(
+        "invalid", description="'unsynchronised': a step from a run that did not reset or goto the robot last; "
+                               "send goto (or reset) and step again. 'invalid': the command itself is wrong")
     stamp: float
 
 

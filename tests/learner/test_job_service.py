@@ -73,3 +73,22 @@ def test_a_run_can_be_cancelled(session, learner):
     assert done.wait(30)
     sub.undeclare()
     assert seen[-1].status == "cancelled"
+
+
+def test_a_stopped_learner_resumes_its_run_when_started_again(session, endpoint, tmp_path):
+    runs = tmp_path / "runs"
+    argv = tendril_command("learner", "--connect", endpoint, "--runs-dir", str(runs))
+    job = TrainJob(run_id="job-4", scenario="planar", robots=["clear-2"], iterations=3000, seed=6)
+    seen, done, sub = watch(session, job.run_id)
+    with ProcessGroup(tmp_path / "logs") as group:
+        first = group.start("learner", argv, ready="tendril learner ready")
+        submit(session, job.to_json())
+        while not seen or seen[-1].iteration < 500:
+            time.sleep(0.05)
+        assert first.stop() == 0  # SIGTERM: a clean stop
+        assert (runs / "job-4" / "job.json").exists() and not done.is_set()
+        group.start("learner-again", argv, ready="tendril learner ready")
+        assert done.wait(90)
+    sub.undeclare()
+    assert seen[-1].status == "succeeded"
+    assert json.loads((runs / "job-4" / "incarnation.json").read_text())["incarnation"] == 1

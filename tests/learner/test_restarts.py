@@ -69,3 +69,25 @@ def test_learner_waits_for_a_sigkilled_robot_and_ends_the_same(endpoint, session
     assert any("phoenix is not answering" in r.message for r in caplog.records)
     assert np.array_equal(result["policy"].theta, reference.theta)
     assert np.array_equal(result["policy"].w, reference.w)
+
+
+def test_another_run_moving_the_robot_mid_run_changes_nothing(endpoint, session, planar_scenario, tmp_path):
+    """A robot takes steps only from the run that placed it; the learner resynchronises and goes on."""
+    from tendril.robot_client import RobotClient
+
+    reference = train_policy(session, planar_scenario, ["clear-1"], tmp_path, "undisturbed", iterations=600, seed=8)
+    progress, result = [], {}
+    learner = threading.Thread(target=lambda: result.update(policy=train_policy(
+        session, planar_scenario, ["clear-2"], tmp_path, "disturbed", iterations=600, seed=8,
+        progress=lambda done, total: progress.append(done))))
+    learner.start()
+    intruder = RobotClient(session, "clear-2")
+    for _ in range(5):  # another run grabs the robot and moves it, again and again
+        while not progress or progress[-1] < 100:
+            time.sleep(0.01)
+        intruder.goto(0)
+        progress.clear()
+    intruder.close()
+    learner.join(120)
+    assert np.array_equal(result["policy"].theta, reference.theta)
+    assert np.array_equal(result["policy"].w, reference.w)

@@ -76,9 +76,31 @@ def test_a_duplicate_gets_the_first_reply_and_no_second_move(handler):
     again = [handler.handle(right) for _ in range(3)]
     assert all(r == first for r in again)
     assert handler.scene.state == 8
-    # the same seq in another run is another command
+    # the same seq in another run is another command (once that run has placed the robot)
+    handler.handle(Command(run="dup-2", seq=0, op="goto", state=8).to_json())
     other = handler.handle(Command(run="dup-2", seq=1, op="step", action=5).to_json())
     assert parse_state_message(other.meta_json).state == 9
+
+
+def test_a_step_from_a_run_that_did_not_place_the_robot_is_refused(handler):
+    handler.handle(Command(run="a", seq=0, op="reset", state=STRAIGHT).to_json())
+    stray = parse_state_message(handler.handle(Command(run="b", seq=0, op="step", action=5).to_json()).meta_json)
+    assert stray.code == "unsynchronised" and handler.scene.state == STRAIGHT
+    handler.handle(Command(run="b", seq=1, op="goto", state=3).to_json())  # run b takes the robot over
+    late = parse_state_message(handler.handle(Command(run="a", seq=1, op="step", action=5).to_json()).meta_json)
+    assert late.code == "unsynchronised" and handler.scene.state == 3  # a's old step does not move it
+
+
+def test_a_failed_render_leaves_the_robot_unmoved(handler, monkeypatch):
+    handler.handle(Command(run="r", seq=0, op="reset", state=STRAIGHT).to_json())
+
+    def broken():
+        raise RuntimeError("renderer lost")
+
+    monkeypatch.setattr(handler.scene, "render", broken)
+    with pytest.raises(RuntimeError, match="renderer lost"):
+        handler.handle(Command(run="r", seq=1, op="step", action=5).to_json())
+    assert handler.scene.state == STRAIGHT  # so the retransmission moves it once, not twice
 
 
 @pytest.mark.parametrize(

@@ -93,11 +93,12 @@ def test_the_same_command_several_times_moves_once_and_gets_identical_replies(cl
     client("alpha").reset(STRAIGHT)
     camera, state = collect("alpha", "camera"), collect("alpha", "state")
     run = uuid.uuid4().hex
+    put_command(learner_session, "alpha", run=run, seq=0, op="goto", state=STRAIGHT)  # this run places the robot
     for _ in range(5):
         put_command(learner_session, "alpha", run=run, seq=1, op="step", action=RIGHT)  # S8 -> S9 -> S10 if repeated
     # the reset's own state message may still be on its way: keep this run's messages only
-    def ours(samples):
-        return [x for x in samples if parse_state_message(x[2] or x[1]).run == run]
+    def ours(samples):  # this run's step, not the reset before nor the goto
+        return [x for x in samples if (lambda m: (m.run, m.seq) == (run, 1))(parse_state_message(x[2] or x[1]))]
 
     assert camera.wait_until(lambda _: len(ours(camera.samples)) >= 5)
     assert state.wait_until(lambda _: len(ours(state.samples)) >= 5)
@@ -144,7 +145,8 @@ def bad_payloads(count: int) -> list[tuple[bytes, str | None, int | None]]:
 
 
 def test_hundreds_of_bad_payloads_get_errors_and_the_robot_keeps_serving(client, collect, learner_session):
-    client("alpha").reset(STRAIGHT)
+    alpha = client("alpha")
+    alpha.reset(STRAIGHT)
     state = collect("alpha", "state")
     payloads = bad_payloads(400)
     for payload, _, _ in payloads:
@@ -154,7 +156,7 @@ def test_hundreds_of_bad_payloads_get_errors_and_the_robot_keeps_serving(client,
     assert all(isinstance(m, ErrorReply) and m.state == STRAIGHT for m in errors)
     readable = {(m.run, m.seq) for m in errors} - {(None, None)}
     assert readable == {(run, seq) for _, run, seq in payloads if (run, seq) != (None, None)}
-    assert client("alpha").step(DOWN).meta.state == 12
+    assert alpha.step(DOWN).meta.state == 12
 
 
 def test_info_queryable(client, learner_session):
