@@ -53,6 +53,9 @@ def png_features(png: bytes, segmentation: Segmentation) -> tuple[float, float]:
     return image_features(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), segmentation)
 
 
+ROBOT_WAIT_S = 600.0  # how long a run waits for a robot that stopped answering before it fails
+
+
 class Cancelled(Exception):
     """The run was cancelled while this execution was under way."""
 
@@ -161,7 +164,11 @@ class RemoteExecution:
 
     def _wait_for_robot(self) -> None:
         log.warning("robot %s is not answering; waiting for it to come back", self.robot)
+        deadline = time.monotonic() + ROBOT_WAIT_S
         while not self.stop.is_set():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"robot {self.robot} did not come back within {ROBOT_WAIT_S:.0f} s; the run is "
+                                   "checkpointed: start it again with the same run id to resume")
             try:
                 info = self.client.info(timeout_s=1.0)
                 # the robot's link may have changed while it was away: time resends by the new one
@@ -172,9 +179,3 @@ class RemoteExecution:
             except (NoReply, InputError, zenoh.ZError):  # not back yet
                 time.sleep(0.5)
         raise Cancelled(self.spec.index)
-
-
-def final_arrays(executions: list[RemoteExecution]) -> tuple[np.ndarray, np.ndarray]:
-    thetas = np.stack([e.agent.theta for e in executions])
-    ws = np.stack([e.agent.w for e in executions])
-    return thetas, ws

@@ -91,3 +91,31 @@ def test_another_run_moving_the_robot_mid_run_changes_nothing(endpoint, session,
     learner.join(120)
     assert np.array_equal(result["policy"].theta, reference.theta)
     assert np.array_equal(result["policy"].w, reference.w)
+
+
+def test_a_robot_that_never_returns_fails_the_run_with_a_reason(endpoint, session, planar_scenario, tmp_path,
+                                                              monkeypatch):
+    import pytest
+
+    from tendril.learner import remote
+
+    monkeypatch.setattr(remote, "ROBOT_WAIT_S", 2.0)
+    with ProcessGroup(tmp_path / "logs") as group:
+        robot = start_sim(group, endpoint, ["brief"], name="brief")
+        progress, errors = [], []
+
+        def learn():
+            try:
+                train_policy(session, planar_scenario, ["brief"], tmp_path, "brief-run", iterations=100_000,
+                             progress=lambda done, total: progress.append(done))
+            except RuntimeError as exc:
+                errors.append(str(exc))
+
+        learner = threading.Thread(target=learn)
+        learner.start()
+        while not progress:
+            time.sleep(0.02)
+        robot.kill()
+        learner.join(60)
+    assert errors and "did not come back" in errors[0] and "resume" in errors[0]
+    assert (tmp_path / "runs" / "brief-run" / "live.json").exists()
