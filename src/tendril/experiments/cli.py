@@ -85,6 +85,18 @@ def _write_table(out: Path, result, lattice, console: Console, print_beside_pape
     console.print(f"wrote {out / 'table.json'} and {out / 'theta.json'}")
 
 
+def random_start_runs(scenario: str, seed: int, runs: int, iterations: int | None, prefix: str,
+                      connect: str | None, robot: list[str] | None):
+    """(scenario, iterations, start states drawn from the seed, robot ids: the given ones with --connect,
+    else one to start per run)."""
+    from ..learner.train import default_start
+
+    sc = load_scenario(scenario)
+    starts = [default_start(seed, k, sc.lattice().n_states) for k in range(runs)]
+    ids = list(robot) if connect and robot else [f"{prefix}-{k}" for k in range(runs)]
+    return sc, iterations or sc.learning.iterations, starts, ids
+
+
 def spatial(
     out: Path = typer.Option(..., "--out", help="folder for theta.json and fig4_spatial_theta.png"),
     seed: int = typer.Option(0, "--seed"),
@@ -97,14 +109,9 @@ def spatial(
     """Fig. 4: theta against iteration on the 135-state lattice, mean and spread over 5 runs."""
     from .convergence import plot_convergence, summary
     from .pipeline import pipeline_session, records_theta, run_remote
-    from ..learner.train import default_start
 
     console = Console()
-    sc = load_scenario(scenario)
-    steps = iterations or sc.learning.iterations
-    n_states = sc.lattice().n_states
-    starts = [default_start(seed, k, n_states) for k in range(runs)]
-    ids = list(robot) if connect and robot else [f"spatial-{k}" for k in range(runs)]
+    sc, steps, starts, ids = random_start_runs(scenario, seed, runs, iterations, "spatial", connect, robot)
     with pipeline_session(scenario, ids, connect, log_dir=out / "logs") as session, progress_bar(console) as bar:
         task = bar.add_task(f"{runs} runs on {len(ids)} robots over Zenoh", total=runs * steps)
         records = run_remote(session, sc, ids, starts, seed, steps, f"spatial-{seed}",
@@ -123,14 +130,9 @@ def sweep(name: str, out: Path, seed: int, samples: int, iterations: int | None,
           connect: str | None, robot: list[str] | None) -> None:
     from .convergence import SWEEPS, plot_sweep, summary, with_learning
     from .pipeline import pipeline_session, records_theta, run_remote
-    from ..learner.train import default_start
 
     console = Console()
-    base = load_scenario(scenario)
-    steps = iterations or base.learning.iterations
-    n_states = base.lattice().n_states
-    starts = [default_start(seed, k, n_states) for k in range(samples)]
-    ids = list(robot) if connect and robot else [f"sweep-{k}" for k in range(samples)]
+    base, steps, starts, ids = random_start_runs(scenario, seed, samples, iterations, "sweep", connect, robot)
     plan = SWEEPS[name]
     results, data = {}, {}
     with pipeline_session(scenario, ids, connect, log_dir=out / "logs") as session, progress_bar(console) as bar:
