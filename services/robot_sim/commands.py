@@ -19,7 +19,6 @@ import cv2
 import numpy as np
 from pydantic import ValidationError
 
-from tendril.core.lattice import OFF_LATTICE
 from tendril.core.scenario import Scenario
 from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, Reason, ReplyMeta, describe_briefly
 
@@ -130,21 +129,12 @@ class CommandHandler:
 
     def _apply(self, command: Command) -> tuple[bool, Reason | None]:
         """Move the robot if the command allows it; (valid, reason it was refused)."""
-        here = self.scene.state
         if command.op == "step":
-            target = int(self.lattice.neighbours[here, command.action])
-            if target == OFF_LATTICE:
-                return False, "limit"
-            if target == here:  # a stay action
-                return True, None
-            verdict = self.scene.check_transition(here, target)
-            if verdict is not None:
-                return False, verdict
-        else:  # reset and goto teleport: only a virtually forbidden state is refused
-            target = command.state
-            if self.scene.forbidden(target):
-                return False, "virtual"
-        self.scene.set_state(target)
+            return self.scene.step(command.action)
+        # reset and goto teleport: only a virtually forbidden state is refused
+        if self.scene.forbidden(command.state):
+            return False, "virtual"
+        self.scene.set_state(command.state)
         return True, None
 
     def _remember(self, key: tuple[str, int], reply: Reply) -> None:

@@ -13,24 +13,8 @@ import numpy as np
 from gymnasium import spaces
 
 from tendril.core.features import image_features
-from tendril.core.lattice import OFF_LATTICE
 from tendril.core.rewards import reward
 from tendril.files import load_scenario
-
-
-def lattice_step(scene, action: int) -> tuple[bool, str | None]:
-    """Move ``scene`` one lattice step if the move is allowed; (valid, why not)."""
-    here = scene.state
-    target = int(scene.lattice.neighbours[here, action])
-    if target == OFF_LATTICE:
-        return False, "limit"
-    if target == here:
-        return True, None
-    verdict = scene.check_transition(here, target)
-    if verdict is not None:
-        return False, verdict
-    scene.set_state(target)
-    return True, None
 
 
 class TendrilEnv(gym.Env):
@@ -68,7 +52,7 @@ class TendrilEnv(gym.Env):
         if not self.action_space.contains(action):
             raise ValueError(f"action {action!r} is not in {self.action_space}")
         before, s_obj_before = self.scene.state, self._s_obj
-        valid, reason = lattice_step(self.scene, int(action))
+        valid, reason = self.scene.step(int(action))
         obs, info = self._observe(valid, reason)
         r = float(reward(valid, self.scene.state != before, s_obj_before, self._s_obj))
         return obs, r, False, False, info

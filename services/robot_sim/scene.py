@@ -15,6 +15,7 @@ import math
 import numpy as np
 import sapien
 
+from tendril.core.lattice import OFF_LATTICE
 from tendril.core.scenario import Obstacle, Scenario
 
 from . import kinematics, world
@@ -83,6 +84,22 @@ class TendrilScene:
         return kinematics.chain_frames(self.lattice.configuration(state), self.lattice.section_lengths, self._k)[-1]
 
     # --- transitions ----------------------------------------------------------
+
+    def step(self, action: int) -> tuple[bool, str | None]:
+        """Move one lattice step if allowed: (valid, why not: "limit", "virtual" or "collision").
+
+        A stay action is a valid no-op; a refused move leaves the robot where it is.
+        """
+        here = self.state
+        target = int(self.lattice.neighbours[here, action])
+        if target == OFF_LATTICE:
+            return False, "limit"
+        if target != here:
+            verdict = self.check_transition(here, target)
+            if verdict is not None:
+                return False, verdict
+            self.set_state(target)
+        return True, None
 
     def forbidden(self, state: int) -> bool:
         """Whether a virtual obstacle forbids being in ``state`` (a forbidden state, or a region it enters)."""
