@@ -27,15 +27,21 @@ def write_snapshot(scenario: Scenario, out_dir: Path) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with TendrilScene(scenario, cache_images=False) as scene:
-        images = []
-        for state in range(scene.lattice.n_states):
-            scene.set_state(state)
-            images.append(scene.render())
+        images = state_images(scene)
         table = feature_table(scene, images)
     data = table.model_dump(mode="json")
     write_json(out_dir / "features.json", data)
     save_mosaic(scenario, images, table.S_obj, out_dir / "mosaic.png")
     return data
+
+
+def state_images(scene: TendrilScene) -> list[np.ndarray]:
+    """The tip camera's picture of every lattice state, in state order (the scene ends at the last)."""
+    images = []
+    for state in range(scene.lattice.n_states):
+        scene.set_state(state)
+        images.append(scene.render())
+    return images
 
 
 def feature_table(scene: TendrilScene, images: list[np.ndarray]) -> FeatureTable:

@@ -83,13 +83,11 @@ def rendered_thumbnails(scenario) -> dict[str, str]:
     """The tip camera's view of every state, as base64 PNGs, from the real scene."""
     from tendril.robot_sim.commands import encode_png
     from tendril.robot_sim.scene import TendrilScene
+    from tendril.robot_sim.snapshot import state_images
 
-    views = {}
     with TendrilScene(scenario) as scene:
-        for state, name in enumerate(scene.lattice.state_names):
-            scene.set_state(state)
-            views[name] = base64.b64encode(encode_png(scene.render())).decode()
-    return views
+        return {name: base64.b64encode(encode_png(image)).decode()
+                for name, image in zip(scene.lattice.state_names, state_images(scene))}
 
 
 def test_the_page_in_a_real_browser(tmp_path):

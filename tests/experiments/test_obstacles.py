@@ -8,7 +8,7 @@ from tendril.core.vectorized import train_vectorized
 from tendril.experiments.obstacles import obstacle_report, run_policy, split_memory
 from tendril.files import load_scenario
 from tendril.robot_sim.scene import TendrilScene
-from tendril.robot_sim.snapshot import feature_table
+from tendril.robot_sim.snapshot import feature_table, state_images
 
 SCENARIOS = ("planar-virtual", "planar-obstacle")
 
@@ -17,11 +17,7 @@ SCENARIOS = ("planar-virtual", "planar-obstacle")
 def test_policy_avoids_blocked_moves_and_still_finds_the_goal(path):
     scenario = load_scenario(path)
     with TendrilScene(scenario) as scene:
-        images = []
-        for s in range(scene.lattice.n_states):
-            scene.set_state(s)
-            images.append(scene.render())
-        table = feature_table(scene, images)
+        table = feature_table(scene, state_images(scene))
     lattice = scenario.lattice()
     env = FeatureTableEnv(lattice, table, scenario.virtual_state_indices())
     starts = [s for s in range(lattice.n_states) if s not in scenario.virtual_state_indices()]

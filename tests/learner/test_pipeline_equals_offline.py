@@ -11,17 +11,12 @@ from tendril.core.vectorized import train_vectorized
 from tendril.experiments.pipeline import records_theta, run_remote
 from tendril.experiments.table_protocol import run_table_protocol, table_one_structure
 from tendril.robot_sim.scene import TendrilScene
-from tendril.robot_sim.snapshot import feature_table
+from tendril.robot_sim.snapshot import feature_table, state_images
 
 
 def rendered_env(scenario):
-    lattice = scenario.lattice()
     with TendrilScene(scenario) as scene:
-        images = []
-        for s in range(lattice.n_states):
-            scene.set_state(s)
-            images.append(scene.render())
-        return FeatureTableEnv(lattice, feature_table(scene, images))
+        return FeatureTableEnv(scenario.lattice(), feature_table(scene, state_images(scene)))
 
 
 def test_pipeline_and_offline_agree_bit_for_bit(session, planar_scenario, tmp_path):

@@ -180,7 +180,7 @@ def obstacles(
     from ..core.feature_table import FeatureTableEnv
     from ..learner.train import default_start
     from ..robot_sim.scene import TendrilScene
-    from ..robot_sim.snapshot import feature_table
+    from ..robot_sim.snapshot import feature_table, state_images
     from .obstacles import OBSTACLE_SCENARIOS, obstacle_report, run_policy
     from .pipeline import pipeline_session, records_memories, records_theta, run_remote
 
@@ -191,11 +191,7 @@ def obstacles(
         sc = load_scenario(ref)
         lattice = sc.lattice()
         with TendrilScene(sc) as scene:  # the scene's truth, which the learner never sees
-            images = []
-            for s in range(lattice.n_states):
-                scene.set_state(s)
-                images.append(scene.render())
-            truth = FeatureTableEnv(lattice, feature_table(scene, images), sc.virtual_state_indices())
+            truth = FeatureTableEnv(lattice, feature_table(scene, state_images(scene)), sc.virtual_state_indices())
             allowed = [s for s in range(lattice.n_states) if not scene.forbidden(s)]
         starts = [allowed[default_start(seed, k, len(allowed))] for k in range(runs)]
         ids = [f"{sc.name}-{k}" for k in range(min(runs, 10))]
