@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.features import FeatureMemory, state_action_features
+from .core.features import FeatureMemory
 from .core.lattice import Lattice
-from .core.policy import sample_action, softmax_policy, stay_weight
+from .core.policy import sample_action
+from .core.qac import state_policy
 from .core.rewards import sees_goal
 
 Step = Callable[[int], tuple[int, bool, float, float]]
@@ -46,8 +47,7 @@ def follow_policy(lattice: Lattice, theta, memory: FeatureMemory, start: int, st
             return episode
         if len(episode.path) > max_steps:
             break
-        phi = state_action_features(lattice, memory, np.asarray(state))
-        probs = softmax_policy(phi, theta, stay_weight(lattice.stay_actions, memory.s_obj[state]))
+        probs, _ = state_policy(lattice, memory, theta, state)
         action = int(sample_action(probs, rng.random()))
         next_state, valid, i_avg, s_obj = step(action)
         if not valid and lattice.neighbours[state, action] >= 0:

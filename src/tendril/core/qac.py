@@ -138,9 +138,7 @@ class QAC:
                    int(data["action"]), int(data["iteration"]), convergence)
 
     def _policy(self, state: int) -> tuple[np.ndarray, np.ndarray]:
-        phi = state_action_features(self.lattice, self.memory, np.asarray(state))
-        factor = stay_weight(self.lattice.stay_actions, self.memory.s_obj[state])
-        return softmax_policy(phi, self.theta, factor), phi
+        return state_policy(self.lattice, self.memory, self.theta, state)
 
     def _sample(self, state: int) -> int:
         probs, _ = self._policy(state)
@@ -163,6 +161,12 @@ class QAC:
                 conv.converged_at = self.iteration
         else:
             conv.still = 0
+
+
+def state_policy(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray, state: int) -> tuple[np.ndarray, np.ndarray]:
+    """pi(. | state) (Eq. 4 with Eq. 9) and Phi(state, .) (Eq. 8) for one execution's memory."""
+    phi = state_action_features(lattice, memory, np.asarray(state))
+    return softmax_policy(phi, theta, stay_weight(lattice.stay_actions, memory.s_obj[state])), phi
 
 
 def policy_table(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray) -> np.ndarray:
