@@ -43,6 +43,14 @@ if [ "${1:-}" = "--tests" ] && [ ! -x /usr/bin/chromium ] && command -v apt-get 
   $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
 fi
 
+# The durability test counts the gateway's fdatasync calls with strace.
+if [ "${1:-}" = "--tests" ] && ! command -v strace >/dev/null && command -v apt-get >/dev/null; then
+  echo "setup: installing strace for the durability test"
+  sudo=""; [ "$(id -u)" = 0 ] || sudo="sudo"
+  $sudo apt-get update -qq
+  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq strace >/dev/null
+fi
+
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv"

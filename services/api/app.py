@@ -6,13 +6,14 @@ import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+import anyio
 from fastapi import FastAPI
 
 from tendril import __version__
 
 from .dispatch import DispatcherFactory
 from .errors import install_error_handlers
-from .limits import BodySizeLimit
+from .limits import RequestGate
 from .routers import aliases, health, policies, runs, web
 from .settings import ApiSettings, load_api_settings
 from .storage import open_registry
@@ -36,6 +37,7 @@ def create_app(settings: ApiSettings | None = None, dispatcher: DispatcherFactor
         registry = open_registry(settings.db_path())
         learner = dispatcher(registry) if dispatcher is not None else None
         app.state.registry, app.state.dispatcher = registry, learner
+        app.state.upload_limiter = anyio.CapacityLimiter(1)  # POST /policies parses in one thread: see there
         try:
             yield
         finally:
@@ -43,12 +45,14 @@ def create_app(settings: ApiSettings | None = None, dispatcher: DispatcherFactor
                 learner.close()
             registry.close()
 
+    # docs_url, redoc_url and openapi_url off: routers/web.py serves them behind the read token
     app = FastAPI(title="Tendril policy registry", version=__version__, lifespan=lifespan,
+                  docs_url=None, redoc_url=None, openapi_url=None,
                   description="Stores the search policies learned by Tendril's learners and serves them for reuse. "
                               "See docs/api.md.")
     app.state.settings = settings
     install_error_handlers(app)
     for module in (health, policies, aliases, runs, web):
         app.include_router(module.router)
-    app.add_middleware(BodySizeLimit, max_bytes=settings.api_max_body_bytes)
+    app.add_middleware(RequestGate, settings=settings, uploads=frozenset({("POST", policies.UPLOAD_PATH)}))
     return app

@@ -1,4 +1,7 @@
-"""Bearer-token checks: every write needs TENDRIL_API_TOKEN; reads only when configured so."""
+"""Bearer-token checks: every write needs TENDRIL_API_TOKEN; reads only when configured so.
+
+A write is any request but GET, HEAD and OPTIONS: limits.RequestGate checks its header before the
+body is read, and the routers' require_write checks again (and documents it in OpenAPI)."""
 
 from __future__ import annotations
 
@@ -7,6 +10,7 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security.utils import get_authorization_scheme_param
 
 from .settings import ApiSettings
 
@@ -40,3 +44,12 @@ async def require_read(request: Request, credentials: Credentials) -> None:
     settings: ApiSettings = request.app.state.settings
     if settings.api_read_token_required:
         _check_token(settings, credentials, "reads")
+
+
+def check_write_header(settings: ApiSettings, authorization: str | None) -> None:
+    """require_write from the raw Authorization header, for the middleware that runs before
+    FastAPI: the header is read as HTTPBearer reads it, so both give the same answer."""
+    scheme, token = get_authorization_scheme_param(authorization)
+    bearer_given = bool(authorization) and scheme.lower() == "bearer" and bool(token)
+    credentials = HTTPAuthorizationCredentials(scheme=scheme, credentials=token) if bearer_given else None
+    _check_token(settings, credentials, "writes")

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
+
+from tendril.options import zenoh_config_option
 
 
 def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
@@ -15,6 +18,7 @@ def api(
     host: Annotated[str | None, typer.Option(help="address to listen on; default TENDRIL_API_HOST, 127.0.0.1")] = None,
     port: Annotated[int | None, typer.Option(help="port; default TENDRIL_API_PORT or 8000")] = None,
     connect: Annotated[str | None, typer.Option(help="Zenoh router for training runs; default TENDRIL_ROUTER_ENDPOINT")] = None,
+    zenoh_config: Path | None = zenoh_config_option(),
 ) -> None:
     import uvicorn
 
@@ -22,15 +26,20 @@ def api(
     from .settings import load_api_settings
     from .storage import open_registry
 
-    settings = load_api_settings(api_host=host, api_port=port, router_endpoint=connect)
+    settings = load_api_settings(api_host=host, api_port=port, router_endpoint=connect,
+                                 zenoh_config=zenoh_config)
     open_registry(settings.db_path()).close()  # a bad TENDRIL_DB is a clean error here, not a startup traceback
     # One worker: the registry keeps its caches in this process (docs/api.md).
     dispatcher = None
-    if settings.router_endpoint:
+    if settings.router_endpoint or settings.zenoh_config:
+        from tendril.zenoh_config import zenoh_config as check_config
+
         from .zenoh_dispatch import ZenohDispatcher
 
+        check_config("client", config_file=settings.zenoh_config)  # a bad file fails here, in one line
+
         def dispatcher(registry):
-            return ZenohDispatcher(registry, settings.router_endpoint)
+            return ZenohDispatcher(registry, settings.router_endpoint, config_file=settings.zenoh_config)
 
     uvicorn.run(create_app(settings, dispatcher), host=settings.api_host, port=settings.api_port, workers=1,
                 log_level="warning", access_log=False)

@@ -4,14 +4,17 @@ The gateway stores a run (status ``queued``) and calls ``submit``; the
 dispatcher gets it to a learner (over Zenoh in production) and reports back
 through the RunStore it was built with:
 
+* ``runs.assign_learner(run_id, learner)`` once a learner has taken the run,
+  when learners have ids (the Zenoh dispatcher takes reports only from it);
 * ``runs.report_progress(run_id, iteration, total)`` now and then (the run
   becomes ``running``; each call is one fsynced write, so a few a second at most);
 * the learner uploads its policy with ``POST /policies`` and
-  ``provenance.run_id = run_id``, which links the policy to the run;
-* ``runs.finish(run_id, policy_id, None)`` on success (policy_id may be None
-  when the upload links it), ``runs.finish(run_id, None, "what failed")`` on failure.
+  ``provenance.run_id = run_id``; the upload alone links nothing;
+* ``runs.finish(run_id, policy_id, None)`` on success, which links the policy
+  to the run (it must name the run in ``provenance.run_id``; None: no policy),
+  ``runs.finish(run_id, None, "what failed")`` on failure.
 
-Both return False, changing nothing, once the run has finished or was cancelled.
+All return False, changing nothing, once the run has finished or was cancelled.
 """
 
 from __future__ import annotations

@@ -1,62 +1,122 @@
-"""The request-body size limit, enforced before any handler parses a byte."""
+"""What the gateway checks before it reads a request body: who sends it, how big it is, how fast
+it comes, and how many uploads are under way. Every refusal is decided from the headers (or the
+bytes received so far) and closes the connection, so an unread body is never waited for."""
 
 from __future__ import annotations
 
-import json
-
+import anyio
+from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from .auth import check_write_header
+from .errors import error
+from .settings import ApiSettings
+
 BODYLESS_METHODS = ("GET", "HEAD", "OPTIONS")
+RETRY_AFTER_S = 1  # an upload takes well under a second to handle: by then a slot is likely free
 
 
-class BodySizeLimit:
-    """Refuse bodies over ``max_bytes`` with 413: by Content-Length at once, else while streaming.
+class Refused(Exception):
+    """A request answered by the gate itself, before its body reaches a handler."""
 
-    The body is read here in full (it is at most max_bytes) and handed on, so a
-    handler never sees half a body and never has to cope with a limit error.
+    def __init__(self, status: int, detail: str, headers: dict[str, str] | None = None):
+        super().__init__(detail)
+        self.status, self.detail, self.headers = status, detail, headers or {}
+
+    async def answer(self, scope: Scope, receive: Receive, send: Send) -> None:
+        # the rest of the body may still be on its way: closing is cheaper than reading it
+        await error(self.status, self.detail, headers={**self.headers, "Connection": "close"})(scope, receive, send)
+
+
+class RequestGate:
+    """ASGI middleware in front of every request that may carry a body: every method but GET,
+    HEAD and OPTIONS is a write (auth.py), whatever its path. In this order:
+
+    1. a write without the right token gets 401, 403 or 503 from its headers alone, so nobody
+       without the token can make the gateway receive, buffer or parse a byte;
+    2. a Content-Length that is not a number gets 400, one over api_max_body_bytes 413;
+    3. an upload (a method and path of ``uploads``) beyond api_max_uploads in flight gets 503 with
+       Retry-After: no queue, since a queue of bodies is unbounded memory;
+    4. the body is read in full within api_body_timeout_s (else 408) and up to api_max_body_bytes
+       (else 413), then handed on, so a handler never sees half a body nor a limit error.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int):
-        self.app = app
-        self.max_bytes = max_bytes
+    def __init__(self, app: ASGIApp, settings: ApiSettings, uploads: frozenset[tuple[str, str]]):
+        self.app, self.settings, self.uploads = app, settings, uploads
+        self.uploading = 0  # only the event loop's thread touches it: no lock needed
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope["method"] in BODYLESS_METHODS:
             await self.app(scope, receive, send)
             return
-        declared = dict(scope["headers"]).get(b"content-length")
-        if declared is not None and (not declared.isdigit() or int(declared) > self.max_bytes):
-            await self._refuse(send, 400 if not declared.isdigit() else 413)
+        upload = (scope["method"], scope["path"].removeprefix(scope.get("root_path", ""))) in self.uploads
+        try:
+            self._check_headers(scope)
+            if upload and self.uploading >= self.settings.api_max_uploads:
+                raise Refused(503, f"{self.uploading} uploads are being handled, the most this gateway takes at once "
+                                   "(TENDRIL_API_MAX_UPLOADS): try again shortly",
+                              {"Retry-After": str(RETRY_AFTER_S)})
+        except Refused as refusal:
+            await refusal.answer(scope, receive, send)
             return
-        chunks, size = [], 0
-        while True:
-            message = await receive()
-            if message["type"] == "http.disconnect":
-                return  # the client is gone: nobody to answer
-            chunk = message.get("body", b"")
-            size += len(chunk)
-            if size > self.max_bytes:
-                await self._refuse(send, 413)
+        self.uploading += upload
+        try:
+            try:
+                body = await self._read(receive)
+            except Refused as refusal:
+                await refusal.answer(scope, receive, send)
                 return
-            chunks.append(chunk)
-            if not message.get("more_body", False):
-                break
-        body, replayed = b"".join(chunks), False
+            if body is not None:
+                await self.app(scope, replay(body, receive), send)
+        finally:
+            self.uploading -= upload
 
-        async def replay() -> Message:
-            nonlocal replayed
-            if replayed:
-                return await receive()
-            replayed = True
-            return {"type": "http.request", "body": body, "more_body": False}
+    def _check_headers(self, scope: Scope) -> None:
+        headers = dict(scope["headers"])
+        authorization = headers.get(b"authorization")
+        try:
+            check_write_header(self.settings, None if authorization is None else authorization.decode("latin-1"))
+        except HTTPException as exc:
+            raise Refused(exc.status_code, str(exc.detail), exc.headers) from None
+        declared = headers.get(b"content-length")
+        if declared is not None and not declared.isdigit():
+            raise Refused(400, "the Content-Length header is not a number")
+        if declared is not None and int(declared) > self.settings.api_max_body_bytes:
+            raise self._too_big()
 
-        await self.app(scope, replay, send)
+    async def _read(self, receive: Receive) -> bytes | None:
+        """The whole body, or None when the client went away before sending it."""
+        chunks, size = [], 0
+        with anyio.move_on_after(self.settings.api_body_timeout_s):
+            while True:
+                message = await receive()
+                if message["type"] == "http.disconnect":
+                    return None  # nobody left to answer
+                chunk = message.get("body", b"")
+                size += len(chunk)
+                if size > self.settings.api_max_body_bytes:
+                    raise self._too_big()
+                chunks.append(chunk)
+                if not message.get("more_body", False):
+                    return b"".join(chunks)
+        # a client that trickles its body would otherwise hold a connection and a buffer for ever
+        raise Refused(408, f"the request body did not arrive within {self.settings.api_body_timeout_s:g} s "
+                           "(TENDRIL_API_BODY_TIMEOUT_S)")
 
-    async def _refuse(self, send: Send, status: int) -> None:
-        detail = (f"the request body is over the limit of {self.max_bytes} bytes (TENDRIL_API_MAX_BODY_BYTES)"
-                  if status == 413 else "the Content-Length header is not a number")
-        payload = json.dumps({"detail": detail, "errors": []}).encode()
-        await send({"type": "http.response.start", "status": status,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(payload)).encode()),
-                                (b"connection", b"close")]})
-        await send({"type": "http.response.body", "body": payload})
+    def _too_big(self) -> Refused:
+        return Refused(413, f"the request body is over the limit of {self.settings.api_max_body_bytes} bytes "
+                            "(TENDRIL_API_MAX_BODY_BYTES)")
+
+
+def replay(body: bytes, receive: Receive) -> Receive:
+    """A receive that gives the body read already, then whatever the client sends next (its disconnect)."""
+    replayed = False
+
+    async def again() -> Message:
+        nonlocal replayed
+        if replayed:
+            return await receive()
+        replayed = True
+        return {"type": "http.request", "body": body, "more_body": False}
+
+    return again

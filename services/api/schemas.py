@@ -5,11 +5,11 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
 
 from tendril.files import builtin_scenarios
 from tendril.policy_file import PolicyFile
-from tendril.wire import LINK_PROFILES, ROBOT_ID_PATTERN
+from tendril.wire import LINK_PROFILES, MAX_RUN_STEPS, ROBOT_ID_PATTERN, check_run_steps
 
 # Aliases start with a letter so that no alias can be mistaken for a numeric id.
 AliasName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z][A-Za-z0-9_.-]{0,63}$")]
@@ -94,15 +94,16 @@ class AliasList(ApiModel):
     aliases: list[Alias]
 
 
-class RunRequest(ApiModel):
-    """A training run for a learner. By the time a dispatcher sees it, warm_start is a policy id."""
+class RunSpec(ApiModel):
+    """What a run asks a learner for, as stored with the run. By the time a dispatcher sees it,
+    warm_start is a policy id."""
 
     scenario: str = Field(description="a built-in scenario", json_schema_extra={"enum": builtin_scenarios()})
     robots: list[RobotId] = Field(default_factory=list, max_length=64,
                                   description="robot ids; empty: every robot that serves the scenario")
     iterations: int = Field(ge=1, le=10_000_000)
     seed: int = Field(0, ge=0, le=2**63 - 1)
-    executions: int = Field(1, ge=1, le=10_000)
+    executions: int = Field(1, ge=1, le=10_000, description=f"iterations x executions at most {MAX_RUN_STEPS}")
     warm_start: PolicyId | AliasName | None = Field(
         None, description="start from this policy's theta: a policy id, or an alias in this run's scenario")
     link_profile: str = "none"
@@ -130,6 +131,16 @@ class RunRequest(ApiModel):
         return profile
 
 
+class RunRequest(RunSpec):
+    """The body of POST /runs: a RunSpec of at most MAX_RUN_STEPS iterations x executions (tendril.wire),
+    the learner's bound too. Runs stored before the bound read back as RunSpec, as they were asked."""
+
+    @model_validator(mode="after")
+    def _bounded_work(self) -> RunRequest:
+        check_run_steps(self.iterations, self.executions)
+        return self
+
+
 class Progress(ApiModel):
     iteration: int
     total: int
@@ -138,9 +149,9 @@ class Progress(ApiModel):
 class Run(ApiModel):
     id: str
     status: RunStatus
-    request: RunRequest
+    request: RunSpec
     progress: Progress
-    policy_id: int | None = Field(description="the policy the run produced, once it was uploaded")
+    policy_id: int | None = Field(description="the policy the run produced, linked when its learner reports success")
     error: str | None
     created_at: datetime
     started_at: datetime | None = Field(description="the first progress report")

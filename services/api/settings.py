@@ -29,8 +29,14 @@ class ApiSettings(BaseSettings):
     api_host: str = "127.0.0.1"
     api_port: int = Field(8000, ge=1, le=65535)
     api_max_body_bytes: int = Field(8 * MIB, ge=1024, le=1024 * MIB)
+    api_body_timeout_s: float = Field(30.0, gt=0, le=3600,
+                                      description="longest time to receive a request body; a slower client gets 408")
+    api_max_uploads: int = Field(4, ge=1, le=256,
+                                 description="POST /policies handled at once; beyond that 503 with Retry-After")
     router_endpoint: str | None = Field(None, description="Zenoh router to hand runs to learners through; "
                                                           "unset: POST /runs fails, nothing to run them")
+    zenoh_config: Path | None = Field(None, description="Zenoh JSON5 file merged over the defaults "
+                                                        "(TLS, access control; docs/security.md)")
 
     @field_validator("api_token")
     @classmethod

@@ -24,9 +24,9 @@ from pathlib import Path
 from tendril.errors import InputError
 from tendril.policy_file import PolicyFile
 
-from .schemas import RESERVED_ALIASES, RunRequest
+from .schemas import RESERVED_ALIASES, RunRequest, RunSpec
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 SCHEMA = """
 CREATE TABLE policies (
     id INTEGER PRIMARY KEY,
@@ -69,9 +69,12 @@ CREATE TABLE runs (
     error TEXT,
     created_at TEXT NOT NULL,
     started_at TEXT,
-    finished_at TEXT
+    finished_at TEXT,
+    learner TEXT
 );
 """
+# Each step from the schema version before it; version 2 records the learner that took each run.
+MIGRATIONS = {1: "ALTER TABLE runs ADD COLUMN learner TEXT;"}
 BODY_CACHE_BYTES = 256 * 1024 * 1024
 MAX_ERROR_CHARS = 4000
 ACTIVE = ("queued", "running")
@@ -106,7 +109,7 @@ class Labels:
 class StoredRun:
     id: str
     status: str
-    request: RunRequest
+    request: RunSpec
     iteration: int
     total: int
     policy_id: int | None
@@ -114,6 +117,7 @@ class StoredRun:
     created_at: str
     started_at: str | None
     finished_at: str | None
+    learner: str | None  # the learner that acknowledged the run; only its reports count
 
 
 def canonical_json(policy: PolicyFile) -> bytes:
@@ -152,6 +156,9 @@ class Database:
         version = self._conn.execute("PRAGMA user_version").fetchone()[0]
         if version == 0:
             self._conn.executescript(f"BEGIN; {SCHEMA} PRAGMA user_version={SCHEMA_VERSION}; COMMIT;")
+        elif version in MIGRATIONS:  # an older registry: upgraded in place, in one transaction
+            steps = " ".join(MIGRATIONS[v] for v in range(version, SCHEMA_VERSION))
+            self._conn.executescript(f"BEGIN; {steps} PRAGMA user_version={SCHEMA_VERSION}; COMMIT;")
         elif version != SCHEMA_VERSION:
             raise InputError(f"{path} has registry schema {version}; this gateway reads schema {SCHEMA_VERSION}")
 
@@ -241,8 +248,7 @@ class PolicyStore:
                              (scenario, robot, version, checksum, run_id, meta.created_at, body))
             meta = replace(meta, id=cur.lastrowid)
             tx.executemany("INSERT INTO policy_robots (robot, policy_id) VALUES (?, ?)", [(r, meta.id) for r in robots])
-            # the run this policy came from, if the gateway started it, now points at it
-            tx.execute("UPDATE runs SET policy_id = ? WHERE id = ? AND policy_id IS NULL", (meta.id, run_id))
+            # no run is linked here: a policy naming a run proves nothing; RunStore.finish links it
             self._labels.clear()  # "latest" of this scenario moved
         return meta, True
 
@@ -355,7 +361,7 @@ class PolicyStore:
             raise Conflict(f"alias {alias!r} is kept by the registry (it moves to each new version) and cannot be set")
 
 
-RUN_COLUMNS = "id, status, request, iteration, total, policy_id, error, created_at, started_at, finished_at"
+RUN_COLUMNS = "id, status, request, iteration, total, policy_id, error, created_at, started_at, finished_at, learner"
 
 
 class RunStore:
@@ -385,6 +391,15 @@ class RunStore:
                              (status, scenario, limit, offset))
         return [_run(row) for row in rows]
 
+    def assign_learner(self, run_id: str, learner: str) -> bool:
+        """Record the learner that acknowledged a queued or running run; False if it has one or has ended."""
+        with self._db.transaction() as tx:
+            changed = tx.execute("UPDATE runs SET learner = ? WHERE id = ? AND learner IS NULL AND status IN (?, ?)",
+                                 (learner, run_id, *ACTIVE)).rowcount
+            if not changed:
+                self._exists(tx, run_id)
+        return bool(changed)
+
     def report_progress(self, run_id: str, iteration: int, total: int) -> bool:
         """Iteration ``iteration`` of ``total`` is done; the run is running. False once it has finished."""
         if not 0 <= iteration <= total or total < 1:
@@ -398,12 +413,15 @@ class RunStore:
         return bool(changed)
 
     def finish(self, run_id: str, policy_id: int | None, error: str | None) -> bool:
-        """The run succeeded (error None) or failed. False, and no change, once it has finished already."""
+        """The run succeeded (error None) or failed. False, and no change, once it has finished already.
+
+        A ``policy_id`` links that policy to the run, which is how a run gets its policy: the
+        policy must exist and name this run in its provenance (Conflict otherwise).
+        """
         status = "succeeded" if error is None else "failed"
         with self._db.transaction() as tx:
-            known = policy_id is None or tx.execute("SELECT 1 FROM policies WHERE id = ?", (policy_id,)).fetchone()
-            if not known:
-                raise NotFound(f"no policy with id {policy_id}")
+            if policy_id is not None:
+                self._check_policy_of_run(tx, run_id, policy_id)
             changed = tx.execute(
                 "UPDATE runs SET status = ?, policy_id = COALESCE(?, policy_id), error = ?, finished_at = ?, "
                 "iteration = CASE WHEN ? = 'succeeded' THEN total ELSE iteration END "
@@ -426,13 +444,21 @@ class RunStore:
         return run
 
     @staticmethod
+    def _check_policy_of_run(tx: sqlite3.Connection, run_id: str, policy_id: int) -> None:
+        row = tx.execute("SELECT run_id FROM policies WHERE id = ?", (policy_id,)).fetchone()
+        if row is None:
+            raise NotFound(f"no policy with id {policy_id}")
+        if row[0] != run_id:
+            raise Conflict(f"policy {policy_id} comes from run {row[0]!r}, not from run {run_id!r}")
+
+    @staticmethod
     def _exists(tx: sqlite3.Connection, run_id: str) -> None:
         if tx.execute("SELECT 1 FROM runs WHERE id = ?", (run_id,)).fetchone() is None:
             raise NotFound(f"no run with id {run_id!r}")
 
 
 def _run(row: tuple) -> StoredRun:
-    return StoredRun(row[0], row[1], RunRequest.model_validate_json(row[2]), *row[3:])
+    return StoredRun(row[0], row[1], RunSpec.model_validate_json(row[2]), *row[3:])
 
 
 @dataclass(frozen=True)

@@ -2,74 +2,179 @@
 
 A run is handed over as a query on ``tendril/learner/jobs``: the learner's
 reply is the acknowledgement, so a run no learner takes fails at once with a
-message saying so, instead of waiting forever. Reports arrive on
-``tendril/learner/runs/<run>/status`` and go into the RunStore.
+message saying so, instead of waiting forever. The acknowledgement names the
+learner, which the RunStore records; reports arrive on
+``tendril/learner/runs/<run>/status`` and count only when they come from that
+learner (the ``learner`` field, which the router's access control makes
+trustworthy per role): another learner's, or anyone's forged ones, are ignored
+and logged once per run.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import threading
 import time
+from pathlib import Path
 
+from tendril.errors import InputError
 from tendril.policy_file import PolicyFile
-from tendril.wire import LEARNER_JOBS_KEY, RunStatus, TrainJob, run_cancel_key, run_status_key
+from tendril.wire import (
+    LEARNER_JOBS_KEY,
+    RunStatus,
+    TrainJob,
+    parse_job_accepted,
+    parse_run_status,
+    run_cancel_key,
+    run_status_key,
+)
 from tendril.zenoh_config import open_session
 
 from .schemas import RunRequest
-from .storage import Registry
+from .storage import Conflict, NotFound, Registry
 
 log = logging.getLogger("tendril.api")
 PROGRESS_EVERY_S = 0.5  # each report is one fsynced write
+# Per-run memory of the dispatcher is dropped when a run ends; these bound what
+# runs that never end (a learner that died) or forged run ids can leave behind.
+MAX_TRACKED_RUNS = 10_000
+# Statuses can overtake the acknowledgement they follow; until it is handled, the
+# latest status of at most this many learners is held per run (the real one is among them).
+MAX_HELD_LEARNERS = 8
 
 
 class ZenohDispatcher:
-    def __init__(self, registry: Registry, endpoint: str, job_timeout_s: float = 5.0):
+    def __init__(self, registry: Registry, endpoint: str | None, job_timeout_s: float = 5.0,
+                 config_file: Path | None = None):
         self.registry, self.job_timeout_s = registry, job_timeout_s
-        self.session = open_session("client", connect=[endpoint], connect_timeout_s=10.0)
+        self.session = open_session("client", connect=[endpoint] if endpoint else [], connect_timeout_s=10.0,
+                                    config_file=config_file)
+        self._lock = threading.Lock()  # statuses and acknowledgements are handled one at a time
         self._last_report: dict[str, float] = {}
+        self._held: dict[str, dict[str, RunStatus]] = {}  # run -> learner -> its latest status, while submitting
+        self._warned: dict[str, None] = {}  # what was logged already, oldest first
         self._status = self.session.declare_subscriber(run_status_key("*"), self._on_status)
 
     def submit(self, run: RunRequest, run_id: str) -> None:
-        theta0 = None
-        if run.warm_start is not None:
-            stored = self.registry.policies.get(int(run.warm_start))
-            theta0 = PolicyFile.model_validate_json(stored.body).theta
-        job = TrainJob(run_id=run_id, scenario=run.scenario, robots=list(run.robots), iterations=run.iterations,
-                       seed=run.seed, executions=run.executions, theta0=theta0,
-                       warm_start_from=None if run.warm_start is None else str(run.warm_start))
-        for reply in self.session.get(LEARNER_JOBS_KEY, payload=job.to_json(), timeout=self.job_timeout_s):
-            if reply.ok is not None:
-                return
-            raise RuntimeError(json.loads(reply.err.payload.to_bytes()).get("error", "the learner refused the run"))
-        raise RuntimeError(f"no learner answered on {LEARNER_JOBS_KEY}; is `tendril learner` running?")
+        job = self._job(run, run_id)
+        with self._lock:
+            self._held[run_id] = {}
+        try:
+            learner = self._hand_over(job)
+            with self._lock:
+                self.registry.runs.assign_learner(run_id, learner)
+                for status in self._held.pop(run_id).values():
+                    self._take(status, learner)
+        finally:
+            with self._lock:
+                self._held.pop(run_id, None)
 
     def cancel(self, run_id: str) -> None:
+        with self._lock:
+            self._last_report.pop(run_id, None)
         self.session.put(run_cancel_key(run_id), b"")
 
     def close(self) -> None:
         self._status.undeclare()
         self.session.close()
 
+    def _job(self, run: RunRequest, run_id: str) -> TrainJob:
+        theta0 = None
+        if run.warm_start is not None:
+            stored = self.registry.policies.get(int(run.warm_start))
+            theta0 = PolicyFile.model_validate_json(stored.body).theta
+        return TrainJob(run_id=run_id, scenario=run.scenario, robots=list(run.robots), iterations=run.iterations,
+                        seed=run.seed, executions=run.executions, theta0=theta0,
+                        warm_start_from=None if run.warm_start is None else str(run.warm_start))
+
+    def _hand_over(self, job: TrainJob) -> str:
+        """Send the job; the id of the learner that acknowledged it. RuntimeError when none took it."""
+        for reply in self.session.get(LEARNER_JOBS_KEY, payload=job.to_json(), timeout=self.job_timeout_s):
+            if reply.ok is None:
+                raise RuntimeError(refusal(reply.err.payload.to_bytes()))
+            try:
+                ack = parse_job_accepted(reply.ok.payload.to_bytes())
+            except InputError as exc:
+                raise RuntimeError(str(exc)) from None
+            if ack.accepted != job.run_id:
+                raise RuntimeError(f"learner {ack.learner} acknowledged run {ack.accepted!r}, not {job.run_id!r}")
+            return ack.learner
+        raise RuntimeError(f"no learner answered on {LEARNER_JOBS_KEY}; is `tendril learner` running?")
+
     def _on_status(self, sample) -> None:
+        key = str(sample.key_expr)
         try:
-            status = RunStatus.model_validate_json(sample.payload.to_bytes())
-        except ValueError:
-            log.warning("ignoring an unreadable run status on %s", sample.key_expr)
+            status = parse_run_status(sample.payload.to_bytes())
+        except InputError as exc:
+            status, problem = None, str(exc)
+        with self._lock:
+            if status is None:
+                self._warn_once(key, "ignoring a run status on %s: %s", key, problem)
+            elif key != run_status_key(status.run_id):  # a status speaks of the run whose key it is put on
+                self._warn_once(key, "ignoring a status for run %s put on %s", status.run_id, key)
+            elif status.run_id in self._held:  # its acknowledgement is on the way: decided once it is handled
+                self._hold(status)
+            else:
+                try:
+                    owner = self.registry.runs.get(status.run_id).learner
+                except NotFound:
+                    self._warn_once(status.run_id, "a status for run %s, which this gateway does not know",
+                                    status.run_id)
+                    return
+                self._take(status, owner)
+
+    def _hold(self, status: RunStatus) -> None:
+        held = self._held[status.run_id]
+        if status.learner in held or len(held) < MAX_HELD_LEARNERS:
+            held[status.learner] = status  # a learner's last word counts: statuses of one sender arrive in order
+        else:
+            self._warn_once(status.run_id, "ignoring statuses for run %s from learner %s: %d others came first",
+                            status.run_id, status.learner, len(held))
+
+    def _take(self, status: RunStatus, owner: str | None) -> None:
+        """Apply a status if it comes from the run's learner, else ignore it (logged once per run)."""
+        if status.learner != owner:
+            self._warn_once(status.run_id, "ignoring statuses for run %s from learner %s: %s acknowledged it",
+                            status.run_id, status.learner, owner or "no learner")
             return
         runs = self.registry.runs
-        try:
-            if status.status == "running":
-                now = time.monotonic()
-                if now - self._last_report.get(status.run_id, 0.0) >= PROGRESS_EVERY_S and status.total > 0:
-                    self._last_report[status.run_id] = now
-                    runs.report_progress(status.run_id, min(status.iteration, status.total), status.total)
-            elif status.status == "succeeded":
-                runs.report_progress(status.run_id, status.total, max(status.total, 1))
+        if status.status == "running":
+            now = time.monotonic()
+            if now - self._last_report.get(status.run_id, 0.0) >= PROGRESS_EVERY_S and status.total > 0:
+                self._remember_report(status.run_id, now)
+                runs.report_progress(status.run_id, min(status.iteration, status.total), status.total)
+            return
+        self._last_report.pop(status.run_id, None)  # the run ends here
+        if status.status == "succeeded":
+            runs.report_progress(status.run_id, status.total, max(status.total, 1))
+            try:
                 runs.finish(status.run_id, status.policy_id, None)
-            elif status.status == "failed":
-                runs.finish(status.run_id, None, status.error or "the learner failed")
-            elif status.status == "cancelled":  # already so if the gateway asked; else the learner did
-                runs.finish(status.run_id, None, "the learner cancelled the run")
-        except LookupError:
-            log.warning("a status for run %s, which this gateway does not know", status.run_id)
+            except (NotFound, Conflict) as exc:  # the learner names a policy that is not this run's
+                runs.finish(status.run_id, None, f"the learner reported success with a policy it cannot have: {exc}")
+        elif status.status == "failed":
+            runs.finish(status.run_id, None, status.error or "the learner failed")
+        elif status.status == "cancelled":  # already so if the gateway asked; else the learner did
+            runs.finish(status.run_id, None, "the learner cancelled the run")
+
+    def _remember_report(self, run_id: str, when: float) -> None:
+        self._last_report[run_id] = when
+        if len(self._last_report) > MAX_TRACKED_RUNS:
+            del self._last_report[next(iter(self._last_report))]
+
+    def _warn_once(self, about: str, message: str, *args) -> None:
+        """Log a warning the first time only for ``about`` (a run or key), so a flood cannot flood the log."""
+        if about in self._warned:
+            return
+        self._warned[about] = None
+        if len(self._warned) > MAX_TRACKED_RUNS:
+            del self._warned[next(iter(self._warned))]
+        log.warning(message, *args)
+
+
+def refusal(payload: bytes) -> str:
+    """The learner's reason for refusing a job, from its error reply."""
+    try:
+        return str(json.loads(payload)["error"])
+    except (ValueError, KeyError, TypeError):
+        return "the learner refused the run"

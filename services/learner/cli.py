@@ -9,6 +9,7 @@ from pathlib import Path
 import typer
 
 from tendril.errors import InputError
+from tendril.options import zenoh_config_option
 
 
 def configure_logging(verbose: bool = False) -> None:
@@ -30,6 +31,7 @@ def train(
     checkpoint_s: float = typer.Option(1.0, "--checkpoint-s", min=0.01, help="seconds between checkpoints"),
     out: Path = typer.Option(..., "--out", help="write the policy file here (JSON)"),
     verbose: bool = typer.Option(False, "--verbose", "-v"),
+    zenoh_config: Path = zenoh_config_option(),
 ) -> None:
     """Train a search policy against running robot services (`tendril sim`)."""
     from rich.console import Console
@@ -46,7 +48,7 @@ def train(
 
     configure_logging(verbose)
     favour_latency()
-    settings = load_settings(router_endpoint=connect)
+    settings = load_settings(router_endpoint=connect, zenoh_config=zenoh_config)
     sc = load_scenario(scenario)
     theta0, warm_from = None, None
     if warm_start is not None:
@@ -57,7 +59,8 @@ def train(
         theta0, warm_from = warm.theta, warm.provenance.run_id
     steps = iterations or sc.learning.iterations
     console = Console(stderr=True)
-    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s)
+    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
+                           config_file=settings.zenoh_config)
     try:
         with progress_bar(console) as bar:
             task = bar.add_task(f"training {executions} execution(s)", total=steps * executions)
@@ -76,25 +79,28 @@ def learner(
     runs_dir: Path = typer.Option(None, "--runs-dir", help="checkpoints and results (TENDRIL_RUNS_DIR)"),
     api_url: str = typer.Option(None, "--api-url", help="gateway to upload policies to (TENDRIL_API_URL)"),
     verbose: bool = typer.Option(False, "--verbose", "-v"),
+    zenoh_config: Path = zenoh_config_option(),
 ) -> None:
     """Serve training jobs sent over Zenoh (by the gateway) until SIGINT or SIGTERM."""
     from tendril.link import favour_latency
     from tendril.processes import wait_for_stop_signal
     from tendril.settings import load_settings
     from tendril.wire import LEARNER_JOBS_KEY
-    from tendril.zenoh_config import open_session
+    from tendril.zenoh_config import open_session, plane_endpoints
 
     from .service import LearnerService, PolicyUploader
 
     configure_logging(verbose)
     favour_latency()
     settings = load_settings(router_endpoint=connect, runs_dir=None if runs_dir is None else str(runs_dir),
-                             api_url=api_url)
-    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s)
+                             api_url=api_url, zenoh_config=zenoh_config)
+    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
+                           config_file=settings.zenoh_config)
     service = LearnerService(session, Path(settings.runs_dir), PolicyUploader(settings.api_url, settings.api_token),
                              settings.learner_id)
     target = f", uploading to {settings.api_url}" if settings.api_url else ""
-    print(f"tendril learner ready: {settings.learner_id}, jobs on {LEARNER_JOBS_KEY} via {settings.router_endpoint}"
+    where = ", ".join(plane_endpoints("client", settings.connect_endpoints, settings.zenoh_config))
+    print(f"tendril learner ready: {settings.learner_id}, jobs on {LEARNER_JOBS_KEY} via {where}"
           f"{target}", flush=True)
     try:
         wait_for_stop_signal()
@@ -112,6 +118,7 @@ def deploy(
     start_state: int = typer.Option(None, "--start-state", help="0-based; default: where the robot is"),
     max_steps: int = typer.Option(200, "--max-steps", min=1),
     seed: int = typer.Option(0, "--seed"),
+    zenoh_config: Path = zenoh_config_option(),
 ) -> None:
     """Fetch a stored policy and run it on a robot until a state that sees the goal."""
     from tendril.robot_client import RobotClient
@@ -120,8 +127,9 @@ def deploy(
 
     from .deploy import deploy_on_robot, fetch_policy
 
-    settings = load_settings(router_endpoint=connect, api_url=api_url)
-    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s)
+    settings = load_settings(router_endpoint=connect, api_url=api_url, zenoh_config=zenoh_config)
+    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
+                           config_file=settings.zenoh_config)
     try:
         if scenario is None and not policy.isdigit():
             probe = RobotClient(session, robot)

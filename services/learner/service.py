@@ -3,6 +3,9 @@
 A job arrives as a query on ``tendril/learner/jobs`` (the reply acknowledges
 it, so the sender knows a learner has it). Progress and the outcome are put on
 ``tendril/learner/runs/<run>/status``; a put on ``.../cancel`` stops the run.
+The acknowledgement and every status name this learner, so the gateway takes a
+run's reports only from the learner that took it. A job names a built-in
+scenario or carries a whole one: the learner never opens a path it is sent.
 The policy is written to the learner's runs folder and, when a gateway is
 configured, uploaded to it (retried; the gateway deduplicates by checksum).
 Runs survive a learner restart: an unfinished job is resumed from its
@@ -20,11 +23,14 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from tendril.core.scenario import Scenario
 from tendril.errors import InputError
-from tendril.files import load_scenario, write_json
+from tendril.files import load_builtin_scenario, write_json
 from tendril.policy_file import PolicyFile
 from tendril.wire import (
     LEARNER_JOBS_KEY,
+    MAX_STATUS_ERROR_CHARS,
+    JobAccepted,
     RunStatus,
     TrainJob,
     learner_alive_key,
@@ -68,7 +74,7 @@ class PolicyUploader:
 
 class LearnerService:
     def __init__(self, session, runs_dir: Path, uploader: PolicyUploader, learner_id: str):
-        self.session, self.runs_dir, self.uploader = session, runs_dir, uploader
+        self.session, self.runs_dir, self.uploader, self.learner_id = session, runs_dir, uploader, learner_id
         self._runs: dict[str, object] = {}
         self._lock = threading.Lock()
         self._closing = False
@@ -97,7 +103,7 @@ class LearnerService:
     def _on_job(self, query) -> None:
         try:
             job = parse_train_job(query.payload.to_bytes() if query.payload is not None else b"")
-            load_scenario(job.scenario)
+            job_scenario(job)
             self._start(job)  # a run already under way is acknowledged, not started again
         except InputError as exc:
             query.reply_err(json.dumps({"error": str(exc)}))
@@ -106,7 +112,7 @@ class LearnerService:
             log.error("could not start job: %s", exc)
             query.reply_err(json.dumps({"error": f"the learner could not start the run: {exc}"}))
             return
-        query.reply(LEARNER_JOBS_KEY, json.dumps({"accepted": job.run_id}))
+        query.reply(LEARNER_JOBS_KEY, JobAccepted(accepted=job.run_id, learner=self.learner_id).to_json())
 
     def _on_cancel(self, sample) -> None:
         run_id = str(sample.key_expr).split("/")[-2]
@@ -131,7 +137,8 @@ class LearnerService:
         last = [0.0]
 
         def status(state: str, iteration: int, total: int, **extra) -> None:
-            message = RunStatus(run_id=job.run_id, status=state, iteration=iteration, total=total, **extra)
+            message = RunStatus(run_id=job.run_id, learner=self.learner_id, status=state, iteration=iteration,
+                                total=total, **extra)
             publisher.put(message.to_json())
 
         def progress(done: int, total: int) -> None:
@@ -149,7 +156,7 @@ class LearnerService:
         total = job.iterations * job.executions
         keep_job = False
         try:
-            scenario = load_scenario(job.scenario)
+            scenario = job_scenario(job)
             policy = train(self.session, scenario, job.robots, iterations=job.iterations, seed=job.seed,
                            executions=job.executions, run_id=job.run_id, runs_dir=self.runs_dir,
                            theta0=None if job.theta0 is None else np.asarray(job.theta0),
@@ -167,7 +174,7 @@ class LearnerService:
                 status("cancelled", 0, total)
         except Exception as exc:  # reported to whoever started the run, and logged
             log.error("run %s failed: %s", job.run_id, exc)
-            status("failed", 0, total, error=str(exc))
+            status("failed", 0, total, error=str(exc)[:MAX_STATUS_ERROR_CHARS])
         finally:
             publisher.undeclare()
             with self._lock:
@@ -184,6 +191,11 @@ class LearnerService:
                 continue
             log.warning("resuming run %s after a restart", job.run_id)
             self._start(job)
+
+
+def job_scenario(job: TrainJob) -> Scenario:
+    """The scenario a job trains on: the one it carries, or a built-in by name (never a file)."""
+    return job.scenario if isinstance(job.scenario, Scenario) else load_builtin_scenario(job.scenario)
 
 
 class _Placeholder:

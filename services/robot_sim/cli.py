@@ -13,6 +13,7 @@ import typer
 from rich.console import Console
 
 from tendril.files import load_scenario
+from tendril.options import zenoh_config_option
 from tendril.processes import wait_for_stop_signal
 from tendril.settings import load_settings
 from tendril.wire import LINK_PROFILES
@@ -33,12 +34,25 @@ def router(
         list[str] | None,
         typer.Option("--listen", help="endpoint to listen on (repeatable); default tcp/127.0.0.1:7447"),
     ] = None,
+    zenoh_config: Path | None = zenoh_config_option(),
 ) -> None:
-    from tendril.zenoh_config import open_session
+    import zenoh
 
-    endpoints = listen or [load_settings().router_endpoint]
-    session = open_session("router", listen=endpoints)
-    print(f"tendril router ready: listening on {', '.join(endpoints)}", flush=True)
+    from tendril.zenoh_config import endpoints, is_secured, zenoh_config as make_config
+
+    settings = load_settings(zenoh_config=zenoh_config)
+    config = make_config("router", listen=listen or settings.connect_endpoints, config_file=settings.zenoh_config)
+    used = endpoints(config, "router")
+    if not is_secured(config, "router"):
+        Console(stderr=True).print(
+            "[bold yellow]warning:[/] this router has no TLS with client certificates and no access control: "
+            "anyone who reaches it controls the robots and the runs (docs/security.md; `tendril certs`)",
+            highlight=False, soft_wrap=True)
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as exc:
+        fail(f"the router cannot listen on {', '.join(used)}: {str(exc).split(' at /')[0]}")
+    print(f"tendril router ready: listening on {', '.join(used)}", flush=True)
     wait_for_stop_signal()
     session.close()
 
@@ -56,8 +70,10 @@ def sim(
     duplicate: Annotated[float | None, typer.Option(help="probability that a message arrives twice")] = None,
     reorder: Annotated[float | None, typer.Option(help="probability that a message is held back and overtaken")] = None,
     seed: Annotated[int | None, typer.Option(help="seed of the link's random draws")] = None,
+    zenoh_config: Path | None = zenoh_config_option(),
 ) -> None:
     settings = load_settings(
+        zenoh_config=zenoh_config,
         robots=robot or None,
         scenario=scenario,
         router_endpoint=connect,
@@ -73,25 +89,25 @@ def sim(
     link = settings.link()
 
     from tendril.link import favour_latency
-    from tendril.zenoh_config import open_session
+    from tendril.zenoh_config import open_session, plane_endpoints
 
     from .scene import RenderingUnavailable
     from .service import SimHost
 
     favour_latency()
 
-    session = open_session(
-        "client", connect=[settings.router_endpoint], connect_timeout_s=settings.connect_timeout_s
-    )
+    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
+                           config_file=settings.zenoh_config)
     try:
         host = SimHost(session, model, settings.robots, link, settings.seed)
     except RenderingUnavailable as exc:
         session.close()
         fail(f"cannot render: {exc}")
     lattice = model.lattice()
+    where = ", ".join(plane_endpoints("client", settings.connect_endpoints, settings.zenoh_config))
     for robot_id in host.robots:
         print(
-            f"tendril sim ready: robot {robot_id} on {settings.router_endpoint} "
+            f"tendril sim ready: robot {robot_id} on {where} "
             f"(scenario {model.name}, {lattice.n_states} states, {lattice.n_actions} actions, link {link.profile})",
             flush=True,
         )

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 
 from tendril.core.scenario import Scenario
-from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, Reason, ReplyMeta, describe_briefly
+from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, Reason, ReplyMeta, RunId, Seq, describe_briefly
 
 if TYPE_CHECKING:
     from .scene import TendrilScene
@@ -29,6 +29,14 @@ if TYPE_CHECKING:
 # gateway's round trip, bounded in bytes too since large cameras give large PNGs.
 REPLY_CACHE_ENTRIES = 1024
 REPLY_CACHE_BYTES = 64 * 1024 * 1024
+
+# An error text names what is wrong; beyond this it would only repeat a hostile
+# command's many bad fields back at a multiple of its size.
+MAX_ERROR_CHARS = 1024
+
+# A refused command's run and seq are echoed only when a valid command could carry them.
+_RUN = TypeAdapter(RunId)
+_SEQ = TypeAdapter(Seq)
 
 # All scenes of a process render through one Vulkan device; SAPIEN does not
 # document concurrent submissions from several threads as safe, so robots
@@ -52,8 +60,24 @@ class CommandRefused(ValueError):
     """A command that cannot be read or names something out of range."""
 
     def __init__(self, message: str, run: str | None = None, seq: int | None = None) -> None:
+        if len(message) > MAX_ERROR_CHARS:
+            message = f"{message[:MAX_ERROR_CHARS]}... ({len(message) - MAX_ERROR_CHARS} more characters)"
         super().__init__(message)
         self.run, self.seq = run, seq
+
+
+def check_size(size: int) -> None:
+    """CommandRefused for a command of ``size`` bytes beyond MAX_COMMAND_BYTES: it is never parsed."""
+    if size > MAX_COMMAND_BYTES:
+        raise CommandRefused(f"command is {size} bytes, more than the limit of {MAX_COMMAND_BYTES}")
+
+
+def _echoable(adapter: TypeAdapter, value: object) -> object | None:
+    """``value`` if it is valid for the field, else None: replies repeat nothing out of range."""
+    try:
+        return adapter.validate_python(value)
+    except ValidationError:
+        return None
 
 
 class CommandHandler:
@@ -72,8 +96,7 @@ class CommandHandler:
         try:
             command = self.parse(raw)
         except CommandRefused as exc:
-            error = ErrorReply(run=exc.run, seq=exc.seq, state=self.scene.state, error=str(exc), stamp=self.clock())
-            return Reply(error.to_json(), None)
+            return self.refusal(exc)
         key = (command.run, command.seq)
         if key in self._replies:
             return self._replies[key]
@@ -101,10 +124,14 @@ class CommandHandler:
         self._remember(key, reply)
         return reply
 
+    def refusal(self, exc: CommandRefused) -> Reply:
+        """The error reply to a refused command. It only reads the robot's state, so any thread may call it."""
+        error = ErrorReply(run=exc.run, seq=exc.seq, state=self.scene.state, error=str(exc), stamp=self.clock())
+        return Reply(error.to_json(), None)
+
     def parse(self, raw: bytes) -> Command:
-        """The command in ``raw``, or CommandRefused with whatever of (run, seq) could be read."""
-        if len(raw) > MAX_COMMAND_BYTES:
-            raise CommandRefused(f"command is {len(raw)} bytes, more than the limit of {MAX_COMMAND_BYTES}")
+        """The command in ``raw``, or CommandRefused with whatever valid (run, seq) could be read."""
+        check_size(len(raw))
         try:
             data = json.loads(raw.decode("utf-8"))
         except UnicodeDecodeError:
@@ -115,8 +142,7 @@ class CommandHandler:
             raise CommandRefused("command is nested too deeply") from None
         if not isinstance(data, dict):
             raise CommandRefused(f"command must be a JSON object, got {type(data).__name__}")
-        run = data.get("run") if isinstance(data.get("run"), str) else None
-        seq = data.get("seq") if type(data.get("seq")) is int else None
+        run, seq = _echoable(_RUN, data.get("run")), _echoable(_SEQ, data.get("seq"))
         try:
             command = Command.model_validate(data)
         except ValidationError as exc:

@@ -1,10 +1,12 @@
 """The robot simulation service: simulated robots on a Zenoh session, behind emulated links.
 
-Per robot: commands arrive on ``tendril/<robot>/cmd``, pass the inbound link
-and queue for the robot's worker thread, which applies them to the scene; the
-replies (PNG on ``camera``, metadata on ``state``) pass the outbound link and
-are put. ``info`` and ``link`` are the management plane: they answer at once,
-bypassing the emulated link, so the link can always be inspected and changed.
+Per robot: commands arrive on ``tendril/<robot>/cmd``, are refused at once if
+oversized, pass the inbound link and queue for the robot's worker thread, which
+applies them to the scene; the replies (PNG on ``camera``, metadata on
+``state``) pass the outbound link and are put. ``info`` and ``link`` are the
+management plane: they answer at once, bypassing the emulated link, so the link
+can always be inspected and changed. Every queue on the way is bounded, and what
+is dropped for lack of room is counted in ``info``.
 """
 
 from __future__ import annotations
@@ -20,20 +22,25 @@ import zenoh
 import tendril
 from tendril.core.scenario import Scenario
 from tendril.errors import InputError
-from tendril.link import Link, Scheduler, seeded_rng
+from tendril.link import DropCounter, Link, Scheduler, seeded_rng
 from tendril.wire import (
     MAX_COMMAND_BYTES,
     ErrorReply,
     LinkSettings,
+    LinkStats,
     RobotInfo,
     parse_link_change,
     robot_keys,
 )
 
-from .commands import CommandHandler, Reply
+from .commands import CommandHandler, CommandRefused, Reply, check_size
 from .scene import TendrilScene
 
 log = logging.getLogger(__name__)
+
+# Commands delivered by the link and waiting for the robot to apply them (at most
+# 4 MB of them). The robot applies hundreds a second, so only a flood fills it.
+INBOX_COMMANDS = 1024
 
 
 class RobotService:
@@ -52,9 +59,10 @@ class RobotService:
         self.scenario = scenario
         self.handler = CommandHandler(scene, scenario)
         self._scheduler = Scheduler(name=f"link-{robot}")
-        self.inbound = Link(link, self._scheduler, seeded_rng(seed, robot, "inbound"))
-        self.outbound = Link(link, self._scheduler, seeded_rng(seed, robot, "outbound"))
-        self._inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self.inbound = Link(link, self._scheduler, seeded_rng(seed, robot, "inbound"), name=f"{robot} inbound")
+        self.outbound = Link(link, self._scheduler, seeded_rng(seed, robot, "outbound"), name=f"{robot} outbound")
+        self._inbox: queue.Queue[bytes | None] = queue.Queue(maxsize=INBOX_COMMANDS)
+        self._inbox_dropped = DropCounter(f"{robot}: {INBOX_COMMANDS} commands already wait to be applied")
         self._worker = threading.Thread(target=self._serve, name=f"robot-{robot}", daemon=True)
         self._worker.start()
         # BLOCK: the emulated link is the only place messages may be lost, never a full queue
@@ -88,13 +96,19 @@ class RobotService:
             link=self.link,
             state=self.handler.scene.state,
             max_command_bytes=MAX_COMMAND_BYTES,
+            link_stats={"inbound": self._inbound_stats(), "outbound": self.outbound.stats()},
         )
+
+    def _inbound_stats(self) -> LinkStats:
+        """The inbound link's counters; a command the full inbox turned away counts as dropped_full too."""
+        stats = self.inbound.stats()
+        return stats.model_copy(update={"dropped_full": stats.dropped_full + self._inbox_dropped.count})
 
     def close(self) -> None:
         """Stop taking input, finish the commands already queued, drop what is in flight."""
         for entity in self._inputs:
             entity.undeclare()
-        self._inbox.put(None)
+        self._inbox.put(None)  # blocks while the inbox is full: the worker is draining it
         self._worker.join()
         self._scheduler.close()
         self._camera.undeclare()
@@ -104,7 +118,20 @@ class RobotService:
     # --- data plane -----------------------------------------------------------
 
     def _on_command(self, sample: zenoh.Sample) -> None:
-        self.inbound.send(partial(self._inbox.put, sample.payload.to_bytes()))
+        size = len(sample.payload)
+        try:
+            check_size(size)  # before the link: an oversized payload is never copied, queued nor parsed
+        except CommandRefused as exc:
+            self._send(self.handler.refusal(exc))
+            return
+        self.inbound.send(partial(self._enqueue, sample.payload.to_bytes()), size)
+
+    def _enqueue(self, raw: bytes) -> None:
+        """Hand an arrived command to the worker; drop it (counted) when the robot is that far behind."""
+        try:
+            self._inbox.put_nowait(raw)
+        except queue.Full:
+            self._inbox_dropped.add()
 
     def _serve(self) -> None:
         while (raw := self._inbox.get()) is not None:
@@ -117,8 +144,8 @@ class RobotService:
 
     def _send(self, reply: Reply) -> None:
         if reply.png is not None:
-            self.outbound.send(partial(self._camera.put, reply.png, attachment=reply.meta_json))
-        self.outbound.send(partial(self._state.put, reply.meta_json))
+            self.outbound.send(partial(self._camera.put, reply.png, attachment=reply.meta_json), reply.size)
+        self.outbound.send(partial(self._state.put, reply.meta_json), len(reply.meta_json))
 
     # --- management plane -----------------------------------------------------
 

@@ -7,8 +7,11 @@ same router or port it serves on, not merely whether its process exists.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import typer
+
+from .options import zenoh_config_option
 
 health_app = typer.Typer(no_args_is_help=True, help="Check that a service answers (for healthchecks).")
 
@@ -25,14 +28,15 @@ def _verdict(problems: list[str]) -> None:
 
 
 @health_app.command("sim")
-def sim(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1)) -> None:
+def sim(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1), zenoh_config: Path = zenoh_config_option()) -> None:
     """Every robot of this host (TENDRIL_ROBOTS, @hostname resolved) answers on its info key."""
     from .robot_client import NoReply, RobotClient
     from .settings import load_settings
     from .zenoh_config import open_session
 
-    settings = load_settings()
-    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=timeout_s)
+    settings = load_settings(zenoh_config=zenoh_config)
+    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=timeout_s,
+                           config_file=settings.zenoh_config)
     problems = []
     try:
         for robot in settings.robots:
@@ -50,14 +54,16 @@ def sim(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1)) -> None:
 
 
 @health_app.command("learner")
-def learner(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1)) -> None:
+def learner(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1),
+            zenoh_config: Path = zenoh_config_option()) -> None:
     """This host's learner (TENDRIL_LEARNER_ID, @hostname resolved) answers on its alive key."""
     from .settings import load_settings
     from .wire import learner_alive_key
     from .zenoh_config import open_session
 
-    settings = load_settings()
-    session = open_session("client", connect=[settings.router_endpoint], connect_timeout_s=timeout_s)
+    settings = load_settings(zenoh_config=zenoh_config)
+    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=timeout_s,
+                           config_file=settings.zenoh_config)
     try:
         answered = any(r.ok is not None for r in session.get(learner_alive_key(settings.learner_id),
                                                              timeout=timeout_s))

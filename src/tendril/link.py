@@ -5,7 +5,9 @@ itself: every message it receives or sends goes through ``Link.send``, which
 draws the message's fate from a seeded generator and hands the delivery to a
 ``Scheduler``. The scheduler keeps a heap of due times on one thread, so any
 number of messages (of any number of robots) are in flight at once: a 1.3 s
-light time delays each message, it does not serialise them.
+light time delays each message, it does not serialise them. What a link holds
+is bounded in messages and bytes, so a flood cannot exhaust the memory, and it
+counts what it loses and what it drops for lack of room (``Link.stats``).
 """
 
 from __future__ import annotations
@@ -18,10 +20,11 @@ import threading
 import time
 import zlib
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 
-from .wire import REORDER_MIN_HOLD_MS, LinkSettings
+from .wire import REORDER_MIN_HOLD_MS, LinkSettings, LinkStats
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +34,12 @@ Delivery = Callable[[], object]
 # woken for a due message (or a Zenoh callback) can wait that long behind a
 # busy one, which would swamp a LAN's 1 ms and skew every measured delay.
 LATENCY_SWITCH_INTERVAL_S = 0.0005
+
+# What one direction of a link may hold at once. A learner keeps at most a few
+# hundred commands in flight (thousands a second over the gateway's 1.3 s would
+# still fit); a flood beyond that is dropped rather than held in memory.
+DEFAULT_MAX_QUEUED = 10_000
+DEFAULT_MAX_QUEUED_BYTES = 64 * 1024 * 1024
 
 
 def favour_latency() -> float:
@@ -42,6 +51,26 @@ def favour_latency() -> float:
     previous = sys.getswitchinterval()
     sys.setswitchinterval(LATENCY_SWITCH_INTERVAL_S)
     return previous
+
+
+class DropCounter:
+    """Counts dropped messages from any thread; logs the 1st, 2nd, 4th, 8th... so a flood cannot flood the log."""
+
+    def __init__(self, what: str) -> None:
+        self._what = what
+        self._count = 0
+        self._lock = threading.Lock()
+
+    @property
+    def count(self) -> int:
+        return self._count
+
+    def add(self) -> None:
+        with self._lock:
+            self._count += 1
+            count = self._count
+        if count & (count - 1) == 0:
+            log.warning("%s: %d dropped so far", self._what, count)
 
 
 class Scheduler:
@@ -111,13 +140,33 @@ def seeded_rng(seed: int | None, *names: str) -> np.random.Generator:
 
 
 class Link:
-    """One direction of an emulated link; settings can change while messages are in flight."""
+    """One direction of an emulated link; settings can change while messages are in flight.
 
-    def __init__(self, settings: LinkSettings, scheduler: Scheduler, rng: np.random.Generator) -> None:
+    It holds at most ``max_queued`` copies and ``max_queued_bytes`` payload
+    bytes waiting for their due time; a copy that does not fit is dropped and
+    counted. Both bounds may be changed at any time and apply from the next copy.
+    """
+
+    def __init__(
+        self,
+        settings: LinkSettings,
+        scheduler: Scheduler,
+        rng: np.random.Generator,
+        max_queued: int = DEFAULT_MAX_QUEUED,
+        max_queued_bytes: int = DEFAULT_MAX_QUEUED_BYTES,
+        name: str = "link",
+    ) -> None:
+        if max_queued < 1 or max_queued_bytes < 1:
+            raise ValueError(f"a link must hold at least one message and one byte, got max_queued={max_queued},"
+                             f" max_queued_bytes={max_queued_bytes}")
         self.update(settings)
+        self.max_queued = max_queued
+        self.max_queued_bytes = max_queued_bytes
         self._scheduler = scheduler
         self._rng = rng
-        self._lock = threading.Lock()  # numpy generators are not thread-safe
+        self._lock = threading.Lock()  # numpy generators are not thread-safe; it guards the counters too
+        self._queued = self._queued_bytes = self._lost = 0
+        self._dropped_full = DropCounter(f"{name}: queue full")
 
     @property
     def settings(self) -> LinkSettings:
@@ -133,6 +182,7 @@ class Link:
         s = self._settings
         with self._lock:
             if s.loss and self._rng.random() < s.loss:
+                self._lost += 1
                 return []
             copies = 2 if s.duplicate and self._rng.random() < s.duplicate else 1
             delays = []
@@ -143,17 +193,39 @@ class Link:
                 delays.append(max(ms, 0.0) / 1000.0)
             return delays
 
-    def send(self, deliver: Delivery) -> None:
-        """Pass one message: call ``deliver`` once per copy, when the copy arrives.
+    def stats(self) -> LinkStats:
+        """What the link holds now, and what it has lost and dropped since it was made."""
+        with self._lock:  # one consistent moment
+            queued, queued_bytes, lost = self._queued, self._queued_bytes, self._lost
+        return LinkStats(queued=queued, queued_bytes=queued_bytes, lost=lost, dropped_full=self._dropped_full.count)
+
+    def send(self, deliver: Delivery, size: int = 0) -> None:
+        """Pass one message of ``size`` payload bytes: call ``deliver`` once per copy, when it arrives.
 
         A copy due at once is delivered in the caller's thread, so a perfect
-        link costs a function call and nothing more.
+        link costs a function call and nothing more (and holds nothing).
         """
         if self._perfect:
             deliver()
             return
         for delay in self.delays():
-            if delay > 0.0:
-                self._scheduler.call_later(delay, deliver)
-            else:
+            if delay <= 0.0:
                 deliver()
+            elif self._reserve(size):
+                self._scheduler.call_later(delay, partial(self._arrive, deliver, size))
+
+    def _reserve(self, size: int) -> bool:
+        """Room for one more copy of ``size`` bytes, or False (counted) when the queue is full."""
+        with self._lock:
+            if self._queued < self.max_queued and self._queued_bytes + size <= self.max_queued_bytes:
+                self._queued += 1
+                self._queued_bytes += size
+                return True
+        self._dropped_full.add()
+        return False
+
+    def _arrive(self, deliver: Delivery, size: int) -> None:
+        with self._lock:  # first: a failing delivery must not keep its room
+            self._queued -= 1
+            self._queued_bytes -= size
+        deliver()

@@ -4,25 +4,33 @@ It carries everything needed to use the policy again without the learner:
 theta and w, the scenario and its lattice, the learner's memory of features
 and blocked transitions, the action-probability table, theta against
 iteration, and where it all came from (provenance).
+
+theta against iteration is kept to at most MAX_THETA_HISTORY points, so that
+a run of any length (the gateway accepts up to 10^7 iterations) gives a file
+of bounded size: see history_indices for which points.
 """
 
 from __future__ import annotations
 
 import base64
 import binascii
+import json
 from datetime import datetime, timezone
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from . import __version__
 from .core.features import FeatureMemory
 from .core.qac import policy_table
 from .core.scenario import Scenario
+from .wire import check_robot_id
 
 FORMAT = "tendril.policy/1"
 MAX_THUMBNAIL_CHARS = 65_536
+# 2000 points of 3 floats are about 120 KB of JSON and plenty for a plot of theta against iteration.
+MAX_THETA_HISTORY = 2000
 
 
 def _is_png(text: str) -> bool:
@@ -45,13 +53,19 @@ class Provenance(Frozen):
     gamma: float
     iterations: int = Field(ge=0, description="iterations each execution ran")
     executions: int = Field(1, ge=1)
-    robot: list[str] = Field(min_length=1, description="robot ids the executions ran on")
+    robot: list[str] = Field(min_length=1, description="robot ids the executions ran on (tendril.wire.ROBOT_ID_PATTERN)")
     link_profile: str = "none"
     package_version: str = __version__
     converged_at: list[int | None] | None = None
     warm_start_from: str | None = Field(None, description="the policy whose theta started this run")
     started_at: datetime | None = None
     finished_at: datetime | None = None
+
+    @field_validator("robot")
+    @classmethod
+    def _robot_ids(cls, robots: list[str]) -> list[str]:
+        # robot ids from a file end up in key expressions, file names and headers: the wire's rule holds here too
+        return [check_robot_id(robot) for robot in robots]
 
 
 class Memory(Frozen):
@@ -86,10 +100,31 @@ class PolicyFile(Frozen):
     memory: Memory
     table: ActionTable
     executions: list[Execution] = Field(min_length=1)
-    theta_history: list[Vec3] = Field(default_factory=list, description="mean theta against iteration")
+    theta_history: list[Vec3] = Field(default_factory=list, max_length=MAX_THETA_HISTORY,
+                                      description="mean theta against iteration; at most MAX_THETA_HISTORY points, "
+                                                  "spread evenly from the first iteration to the last")
     thumbnails: dict[str, str] = Field(default_factory=dict,
                                        description="state name -> base64 PNG of the tip camera's view, as the robot sent it")
     provenance: Provenance
+
+    @field_validator("theta_history", mode="before")
+    @classmethod
+    def _bounded_history(cls, history: object) -> object:
+        # refused before its points are validated, which for an oversized file is most of the work
+        if isinstance(history, list) and len(history) > MAX_THETA_HISTORY:
+            raise ValueError(f"theta_history has {len(history)} points; a policy file keeps at most "
+                             f"{MAX_THETA_HISTORY} (build_policy_file downsamples a longer history)")
+        return history
+
+    @field_validator("lattice")
+    @classmethod
+    def _storable(cls, lattice: dict) -> dict:
+        # free-form, so nothing else checks it: a NaN or a lone surrogate would fail only when stored
+        try:
+            json.dumps(lattice, ensure_ascii=False, allow_nan=False).encode()
+        except ValueError as exc:  # UnicodeEncodeError is one
+            raise ValueError(f"lattice must be JSON of finite numbers and valid Unicode text ({exc})") from None
+        return lattice
 
     @model_validator(mode="after")
     def _consistent(self) -> PolicyFile:
@@ -130,6 +165,13 @@ class PolicyFile(Frozen):
             mem.blocked[s, a] = True
         return mem
 
+    def theta_iterations(self) -> list[int]:
+        """The iteration of each point of theta_history (it starts at iteration 0 and ends at the last)."""
+        points, runs = len(self.theta_history), self.provenance.iterations + 1
+        if points >= runs or points < 2:  # every iteration kept, or a file that counts otherwise
+            return list(range(points))
+        return history_indices(runs, points).tolist()
+
     def probabilities(self) -> np.ndarray:
         """pi(a|s) of the stored theta and memory, (n_states, n_actions)."""
         return policy_table(self.scenario.lattice(), self.feature_memory(), np.asarray(self.theta))
@@ -147,14 +189,30 @@ def merged_memory(memories: list[FeatureMemory]) -> FeatureMemory:
     return merged
 
 
+def history_indices(total: int, keep: int = MAX_THETA_HISTORY) -> np.ndarray:
+    """Which of ``total`` points of a history a policy file keeps: all of them when there are at
+    most ``keep``, else ``keep`` points spread evenly, point k being rint(k * (total - 1) / (keep - 1)),
+    so the first and the last are always kept."""
+    if total <= keep:
+        return np.arange(total)
+    if keep < 2:
+        raise ValueError(f"keeping the first and last of {total} points needs keep >= 2, not {keep}")
+    return np.rint(np.linspace(0, total - 1, keep)).astype(int)
+
+
 def build_policy_file(scenario: Scenario, thetas: np.ndarray, ws: np.ndarray, memories: list[FeatureMemory],
                       start_states: list[int], final_states: list[int], theta_history: np.ndarray | None,
                       provenance: Provenance, thumbnails: dict[str, str] | None = None) -> PolicyFile:
-    """Assemble a policy file from K executions' final state."""
+    """Assemble a policy file from K executions' final state.
+
+    theta_history (iterations + 1 rows of mean theta) is downsampled to MAX_THETA_HISTORY points by
+    history_indices: every point when there are that few, else evenly spread ones, first and last kept.
+    """
     lat = scenario.lattice()
     tables = np.stack([policy_table(lat, m, t) for m, t in zip(memories, thetas)])
     mem = merged_memory(memories)
-    history = [] if theta_history is None else [tuple(map(float, row)) for row in theta_history]
+    rows = np.zeros((0, 3)) if theta_history is None else np.asarray(theta_history, dtype=float)
+    history = [tuple(map(float, row)) for row in rows[history_indices(len(rows))]]
     return PolicyFile(
         theta=tuple(map(float, np.mean(thetas, axis=0))),
         w=tuple(map(float, np.mean(ws, axis=0))),

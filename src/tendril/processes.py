@@ -121,15 +121,22 @@ class ProcessGroup:
         self.stop()
 
 
-def start_router(group: ProcessGroup, endpoint: str) -> Child:
-    return group.start("router", tendril_command("router", "--listen", endpoint), ready="ready", timeout_s=30)
+def start_router(group: ProcessGroup, endpoint: str, env: dict[str, str] | None = None) -> Child:
+    return group.start("router", tendril_command("router", "--listen", endpoint), ready="ready", timeout_s=30,
+                       env=env)
+
+
+SIM_READY = "tendril sim ready"
 
 
 def start_sim(group: ProcessGroup, endpoint: str, robots: Sequence[str], scenario: str = "planar",
-              link_args: Sequence[str] = (), name: str = "sim", timeout_s: float = 120.0) -> Child:
+              link_args: Sequence[str] = (), name: str = "sim", timeout_s: float = 120.0,
+              env: dict[str, str] | None = None, wait: bool = True) -> Child:
+    """A robot service for ``robots``; ``wait=False`` returns at once (then ``child.wait_for(SIM_READY, ...)``)."""
     if not robots:
         raise InputError("start_sim needs at least one robot id")
     argv = tendril_command("sim", "--connect", endpoint, "--scenario", scenario, *link_args)
     for robot in robots:
         argv += ["--robot", robot]
-    return group.start(name, argv, ready="tendril sim ready", ready_count=len(robots), timeout_s=timeout_s)
+    return group.start(name, argv, ready=SIM_READY if wait else None, ready_count=len(robots), timeout_s=timeout_s,
+                       env=env)

@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import re
 import socket
+from pathlib import Path
 from typing import Annotated, Any
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from .errors import InputError
-from .wire import DEFAULT_ROBOT_ID, DEFAULT_ROUTER_ENDPOINT, LinkSettings, check_robot_id, link_settings
+from .wire import DEFAULT_ROBOT_ID, LinkSettings, check_robot_id, link_settings
 
 HOSTNAME_ROBOT_ID = "@hostname"
 # a robot id is at most 64 characters (wire.ROBOT_ID_PATTERN)
@@ -52,8 +53,11 @@ class Settings(BaseSettings):
 
     # robots served by one `tendril sim` process; env: comma-separated ids, "@hostname" for this host's name
     robots: Annotated[list[str], NoDecode] = Field(default_factory=lambda: [DEFAULT_ROBOT_ID], min_length=1)
-    # where clients connect to and the router listens on
-    router_endpoint: str = DEFAULT_ROUTER_ENDPOINT
+    # where clients connect to and the router listens on; unset: the --zenoh-config file's
+    # endpoints, else tcp/127.0.0.1:7447
+    router_endpoint: str | None = None
+    # a Zenoh JSON5 file merged over the project's defaults (TLS, access control, ...; docs/security.md)
+    zenoh_config: Path | None = None
     # how long a client waits for the router when it starts first
     connect_timeout_s: float = Field(10.0, ge=0.0, le=3600.0)
     scenario: str = "planar"
@@ -72,6 +76,11 @@ class Settings(BaseSettings):
     loss: float | None = None
     duplicate: float | None = None
     reorder: float | None = None
+
+    @property
+    def connect_endpoints(self) -> list[str]:
+        """The endpoint given explicitly (flag or TENDRIL_ROUTER_ENDPOINT), or none: the file's or the default."""
+        return [self.router_endpoint] if self.router_endpoint else []
 
     @field_validator("robots", mode="before")
     @classmethod

@@ -11,12 +11,14 @@ from __future__ import annotations
 import json
 import re
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, ValidationError, model_validator
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Discriminator, Field, StrictInt, StrictStr, Tag,
+                      ValidationError, model_validator)
 
 from .core.scenario import Scenario
 from .errors import InputError
+from .files import builtin_scenarios
 
 DEFAULT_ROBOT_ID = "tendril-1"
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -76,11 +78,17 @@ class _Message(BaseModel):
         return self.model_dump_json().encode()
 
 
+# A command's (run, seq), and every reply that echoes them, stay in these bounds:
+# a robot never repeats a value it could not have accepted.
+RunId = Annotated[StrictStr, Field(min_length=1, max_length=128)]
+Seq = Annotated[StrictInt, Field(ge=0, le=2**63 - 1)]
+
+
 class Command(_Message):
     """learner -> robot on ``tendril/<robot>/cmd``; (run, seq) names it uniquely."""
 
-    run: StrictStr = Field(min_length=1, max_length=128)
-    seq: StrictInt = Field(ge=0, le=2**63 - 1)
+    run: RunId
+    seq: Seq
     op: Op
     action: StrictInt | None = Field(None, description="0-based action index (step only)")
     state: StrictInt | None = Field(None, description="0-based state index (reset and goto only)")
@@ -102,8 +110,8 @@ class Command(_Message):
 class ReplyMeta(_Message):
     """robot -> learner: the outcome of one command, on ``state`` and as the camera attachment."""
 
-    run: str
-    seq: int
+    run: RunId
+    seq: Seq
     state: int = Field(description="the robot's state after the command")
     valid: bool
     reason: Reason | None = Field(description="why the command was refused; null when valid")
@@ -119,8 +127,8 @@ class ReplyMeta(_Message):
 class ErrorReply(_Message):
     """robot -> learner on ``state``: a command that could not be read or is out of range."""
 
-    run: str | None = Field(None, description="the command's run, if it could be read")
-    seq: int | None = Field(None, description="the command's seq, if it could be read")
+    run: RunId | None = Field(None, description="the command's run, if it could be read and is valid")
+    seq: Seq | None = Field(None, description="the command's seq, if it could be read and is valid")
     state: int = Field(description="the robot's current state (unchanged)")
     error: str
     code: Literal["invalid", "unsynchronised"] = Field(
@@ -216,6 +224,15 @@ def parse_link_change(data: bytes) -> LinkChange:
         raise InputError(f"bad link change: {describe_briefly(exc)}") from None
 
 
+class LinkStats(_Message):
+    """One direction of a robot's emulated link: what it holds now, what it dropped since the robot started."""
+
+    queued: int = Field(ge=0, description="messages waiting in the link for their due time")
+    queued_bytes: int = Field(ge=0, description="their payload bytes")
+    lost: int = Field(ge=0, description="messages lost by the emulation (the link's loss)")
+    dropped_full: int = Field(ge=0, description="messages dropped because a queue was full")
+
+
 class RobotInfo(_Message):
     """The answer of the ``tendril/<robot>/info`` queryable."""
 
@@ -226,6 +243,8 @@ class RobotInfo(_Message):
     link: LinkSettings
     state: int = Field(description="the robot's current state")
     max_command_bytes: int
+    link_stats: dict[Literal["inbound", "outbound"], LinkStats] = Field(
+        description="inbound: commands on their way to the robot; outbound: its replies")
 
 
 def describe_briefly(exc: ValidationError) -> str:
@@ -258,11 +277,52 @@ def run_cancel_key(run_id: str) -> str:
     return f"{KEY_ROOT}/learner/runs/{run_id}/cancel"
 
 
+# A job is a few hundred bytes, or a few KB when it carries its scenario: the
+# bound of a scenario file. A status is a few hundred bytes with an error text
+# of at most MAX_STATUS_ERROR_CHARS characters (4 bytes each at worst).
+MAX_JOB_BYTES = 1_000_000
+MAX_STATUS_ERROR_CHARS = 4000
+MAX_STATUS_BYTES = 32_768
+# What one run may ask of a learner, in steps (iterations x executions): 10^7
+# steps keep one robot busy for about three hours at 1 ms a step, and the
+# learner's per-step records (theta's history) within a few hundred MB.
+MAX_RUN_STEPS = 10_000_000
+LearnerId = Annotated[str, Field(pattern=ROBOT_ID_PATTERN.pattern,
+                                 description="the learner's id (TENDRIL_LEARNER_ID), one chunk of a key expression")]
+
+
+def check_run_steps(iterations: int, executions: int) -> None:
+    """ValueError when a run of ``iterations`` x ``executions`` exceeds MAX_RUN_STEPS."""
+    steps = iterations * executions
+    if steps > MAX_RUN_STEPS:
+        raise ValueError(f"{iterations} iterations x {executions} executions are {steps} steps; "
+                         f"a run may take at most {MAX_RUN_STEPS}")
+
+
+def _builtin_name(name: str) -> str:
+    if name not in builtin_scenarios():
+        raise ValueError(f"{name!r} is not a built-in scenario ({', '.join(builtin_scenarios())}); a job names a "
+                         "built-in or carries the scenario itself, never a file")
+    return name
+
+
+def _scenario_form(value: object) -> str:
+    return "builtin" if isinstance(value, str) else "object"
+
+
+# A string is a built-in's name and an object a whole scenario, each validated
+# as that alone (the discriminator), so the learner never reads a path it is sent.
+JobScenario = Annotated[
+    Annotated[Annotated[str, AfterValidator(_builtin_name)], Tag("builtin")] | Annotated[Scenario, Tag("object")],
+    Discriminator(_scenario_form),
+]
+
+
 class TrainJob(_Message):
     """A training run for a learner (the gateway's POST /runs, on the wire)."""
 
     run_id: str = Field(pattern=RUN_ID_PATTERN)
-    scenario: str = Field(min_length=1, description="a built-in scenario name")
+    scenario: JobScenario = Field(description="a built-in scenario's name, or a whole scenario object")
     robots: list[str] = Field(default_factory=list, max_length=64,
                               description="robot ids; empty: every robot that answers on tendril/*/info")
     iterations: int = Field(ge=1, le=10_000_000)
@@ -277,22 +337,55 @@ class TrainJob(_Message):
             check_robot_id(robot)
         return self
 
+    @model_validator(mode="after")
+    def _bounded_work(self) -> TrainJob:
+        check_run_steps(self.iterations, self.executions)
+        return self
+
+
+class JobAccepted(_Message):
+    """A learner's acknowledgement of a TrainJob: the reply to the query on LEARNER_JOBS_KEY."""
+
+    accepted: str = Field(pattern=RUN_ID_PATTERN, description="the job's run_id")
+    learner: LearnerId
+
 
 class RunStatus(_Message):
-    """A learner's report on a run, on ``run_status_key(run_id)``."""
+    """A learner's report on a run, on ``run_status_key(run_id)``; ``learner`` is who sends it."""
 
-    run_id: str
+    run_id: str = Field(pattern=RUN_ID_PATTERN)
+    learner: LearnerId
     status: Literal["running", "succeeded", "failed", "cancelled"]
     iteration: int = Field(ge=0, description="iterations done, over all executions")
     total: int = Field(ge=0)
-    policy_id: int | None = Field(None, description="the gateway's id of the stored policy, on success")
-    error: str | None = None
+    policy_id: int | None = Field(None, ge=1, description="the gateway's id of the stored policy, on success")
+    error: str | None = Field(None, max_length=MAX_STATUS_ERROR_CHARS)
 
 
 def parse_train_job(data: bytes) -> TrainJob:
     """Decode a job; InputError says what is wrong."""
+    return _parse_bounded(TrainJob, data, MAX_JOB_BYTES, "training job")
+
+
+def parse_job_accepted(data: bytes) -> JobAccepted:
+    """Decode a learner's acknowledgement; InputError says what is wrong."""
+    return _parse_bounded(JobAccepted, data, MAX_STATUS_BYTES, "job acknowledgement")
+
+
+def parse_run_status(data: bytes) -> RunStatus:
+    """Decode a run status; InputError says what is wrong."""
+    return _parse_bounded(RunStatus, data, MAX_STATUS_BYTES, "run status")
+
+
+Message = TypeVar("Message", bound=_Message)
+
+
+def _parse_bounded(model: type[Message], data: bytes, max_bytes: int, what: str) -> Message:
+    # the size first: a huge payload is refused before the parser sees it
+    if len(data) > max_bytes:
+        raise InputError(f"bad {what}: {len(data)} bytes, more than the {max_bytes} allowed")
     try:
-        return TrainJob.model_validate_json(data)
+        return model.model_validate_json(data)
     except (ValidationError, InputError) as exc:
         detail = describe_briefly(exc) if isinstance(exc, ValidationError) else str(exc)
-        raise InputError(f"bad training job: {detail}") from None
+        raise InputError(f"bad {what}: {detail}") from None

@@ -1,24 +1,45 @@
 """Building Zenoh sessions the way every Tendril process needs them.
 
-Multicast scouting is always off (it crosses neither container networks nor
-most CI sandboxes), so peers find each other only through explicit endpoints:
-clients connect to the router, the router listens.
+A session's configuration is made of three layers, later ones winning:
+
+1. the project's defaults: the process's mode, multicast scouting off (it
+   crosses neither container networks nor most CI sandboxes), and the default
+   endpoint ``tcp/127.0.0.1:7447``;
+2. an optional Zenoh JSON5 file (``--zenoh-config PATH`` or
+   ``TENDRIL_ZENOH_CONFIG``), merged key by key over the defaults, so that TLS,
+   mTLS, user/password authentication, access control, QUIC or interface
+   binding need no code change (docs/security.md);
+3. the endpoints the command was given explicitly (``--connect``, ``--listen``,
+   ``TENDRIL_ROUTER_ENDPOINT``), which replace the file's.
+
+The mode is always the process's own: a file cannot make a robot a router.
 """
 
 from __future__ import annotations
 
+import copy
 import json
+import os
 import re
-from collections.abc import Sequence
+import stat
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
 import zenoh
 
 from .errors import InputError
+from .wire import DEFAULT_ROUTER_ENDPOINT
 
 MODES = ("client", "peer", "router")
+DEFAULT_ENDPOINT = DEFAULT_ROUTER_ENDPOINT
+# A Zenoh configuration is a few kilobytes; a larger file is a mistake (or /dev/zero).
+MAX_CONFIG_BYTES = 1024 * 1024
+CONFIG_ENV = "TENDRIL_ZENOH_CONFIG"
 # <protocol>/<address>, e.g. tcp/127.0.0.1:7447, udp/[::1]:7447, unixsock-stream//tmp/z.sock
 ENDPOINT_PATTERN = re.compile(r"^[a-z][a-z0-9-]*/\S+$")
 HOST_PORT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+SECURE_PROTOCOLS = ("tls", "quic")
 
 
 def check_endpoint(endpoint: str) -> str:
@@ -27,10 +48,78 @@ def check_endpoint(endpoint: str) -> str:
         raise InputError(f"endpoint {endpoint!r} is not of the form <protocol>/<address>, e.g. tcp/127.0.0.1:7447")
     protocol, address = endpoint.split("/", 1)
     if protocol in HOST_PORT_PROTOCOLS:
-        host, _, port = address.rpartition(":")
+        host, _, port = address.split("#", 1)[0].rpartition(":")
         if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
             raise InputError(f"endpoint {endpoint!r} needs {protocol}/<host>:<port> with a port in 0..65535")
     return endpoint
+
+
+def read_config_file(path: Path | str) -> dict[str, Any]:
+    """A Zenoh JSON5 configuration file as a dict; InputError for a missing, huge or malformed one.
+
+    The size is checked on the open file before a byte is parsed, and only
+    regular files are read, so ``/dev/zero`` or a FIFO fails at once.
+    """
+    import json5
+
+    path = Path(path)
+    try:
+        with open(path, "rb") as handle:
+            info = os.fstat(handle.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise InputError(f"zenoh config {path}: not a regular file")
+            if info.st_size > MAX_CONFIG_BYTES:
+                raise InputError(f"zenoh config {path}: {info.st_size} bytes, over the limit of {MAX_CONFIG_BYTES}")
+            raw = handle.read(MAX_CONFIG_BYTES + 1)
+    except OSError as exc:
+        raise InputError(f"zenoh config {path}: cannot read it ({exc.strerror or exc})") from None
+    try:
+        document = json5.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"zenoh config {path}: not JSON5 ({exc})") from None
+    if not isinstance(document, dict):
+        raise InputError(f"zenoh config {path}: the top level must be an object, got {type(document).__name__}")
+    return document
+
+
+def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``over`` merged into a copy of ``base``: objects key by key, anything else replaced."""
+    merged = copy.deepcopy(dict(base))
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def config_document(
+    mode: str = "client",
+    *,
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    connect_timeout_s: float | None = None,
+    config_file: Path | str | None = None,
+) -> dict[str, Any]:
+    """The merged configuration as a plain dict (see the module docstring for the layers)."""
+    if mode not in MODES:
+        raise InputError(f"zenoh mode {mode!r} is not one of {', '.join(MODES)}")
+    document: dict[str, Any] = {"scouting": {"multicast": {"enabled": False}}}
+    if config_file is not None:
+        document = merge(document, read_config_file(config_file))
+    document["mode"] = mode
+    role_key = "listen" if mode == "router" else "connect"
+    for key, explicit in (("connect", connect), ("listen", listen)):
+        section = document.setdefault(key, {})
+        if not isinstance(section, dict):
+            raise InputError(f"zenoh config: {key!r} must be an object")
+        if explicit:
+            section["endpoints"] = [check_endpoint(e) for e in explicit]
+        elif key == role_key and not section.get("endpoints"):
+            section["endpoints"] = [DEFAULT_ENDPOINT]
+    if connect_timeout_s is not None:
+        document["connect"]["timeout_ms"] = round(connect_timeout_s * 1000)
+    return document
 
 
 def zenoh_config(
@@ -39,24 +128,44 @@ def zenoh_config(
     connect: Sequence[str] = (),
     listen: Sequence[str] = (),
     connect_timeout_s: float | None = None,
+    config_file: Path | str | None = None,
 ) -> zenoh.Config:
-    """A Config with the given mode and endpoints and multicast scouting off.
+    """A zenoh.Config from ``config_document(...)``; InputError when Zenoh refuses the file's content.
 
     ``connect_timeout_s`` makes a client wait that long for its router to come up
     instead of failing at once.
     """
-    if mode not in MODES:
-        raise InputError(f"zenoh mode {mode!r} is not one of {', '.join(MODES)}")
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(mode))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    if connect:
-        config.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
-    if listen:
-        config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
-    if connect_timeout_s is not None:
-        config.insert_json5("connect/timeout_ms", str(round(connect_timeout_s * 1000)))
-    return config
+    document = config_document(mode, connect=connect, listen=listen, connect_timeout_s=connect_timeout_s,
+                               config_file=config_file)
+    try:
+        return zenoh.Config.from_json5(json.dumps(document))
+    except (zenoh.ZError, ValueError) as exc:
+        where = f"zenoh config {config_file}" if config_file else "zenoh config"
+        raise InputError(f"{where}: zenoh refuses it ({_brief(exc)})") from None
+
+
+def endpoints(config: zenoh.Config, mode: str) -> list[str]:
+    """The endpoints a session of this mode uses: where it listens (router) or connects."""
+    key = "listen/endpoints" if mode == "router" else "connect/endpoints"
+    value = json.loads(config.get_json(key))
+    if isinstance(value, dict):  # zenoh may key endpoints by mode
+        value = value.get(mode, [])
+    return list(value)
+
+
+def plane_endpoints(mode: str, connect: Sequence[str] = (), config_file: Path | str | None = None) -> list[str]:
+    """The endpoints a session opened with these arguments connects to (listens on, for a router)."""
+    document = config_document(mode, connect=connect if mode != "router" else (),
+                               listen=connect if mode == "router" else (), config_file=config_file)
+    return list(document["listen" if mode == "router" else "connect"]["endpoints"])
+
+
+def is_secured(config: zenoh.Config, mode: str) -> bool:
+    """Whether every endpoint is TLS or QUIC with mutual authentication, or access control is on."""
+    secure = all(e.split("/", 1)[0] in SECURE_PROTOCOLS for e in endpoints(config, mode))
+    mtls = json.loads(config.get_json("transport/link/tls")).get("enable_mtls") is True
+    acl = json.loads(config.get_json("access_control")).get("enabled") is True
+    return (secure and mtls) or acl
 
 
 def open_session(
@@ -65,13 +174,21 @@ def open_session(
     connect: Sequence[str] = (),
     listen: Sequence[str] = (),
     connect_timeout_s: float | None = None,
+    config_file: Path | str | None = None,
 ) -> zenoh.Session:
     """``zenoh.open`` on ``zenoh_config(...)``, failing with an InputError a user can act on."""
-    config = zenoh_config(mode, connect=connect, listen=listen, connect_timeout_s=connect_timeout_s)
+    config = zenoh_config(mode, connect=connect, listen=listen, connect_timeout_s=connect_timeout_s,
+                          config_file=config_file)
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
-        where = f"connect to {', '.join(connect)}" if connect else f"listen on {', '.join(listen)}"
-        reason = str(exc).split(" at /")[0]  # drop the Rust source location
-        hint = "; is a router running there? (`tendril router --listen ENDPOINT`)" if connect and mode == "client" else ""
-        raise InputError(f"zenoh {mode} cannot {where}: {reason}{hint}") from None
+        used = endpoints(config, mode)
+        where = f"listen on {', '.join(used)}" if mode == "router" else f"connect to {', '.join(used)}"
+        hint = "; is a router running there? (`tendril router --listen ENDPOINT`)" if mode == "client" else ""
+        if any(e.startswith("tls/") for e in used) and mode == "client":
+            hint += "; with tls/, check the certificate, key and CA in the --zenoh-config file"
+        raise InputError(f"zenoh {mode} cannot {where}: {_brief(exc)}{hint}") from None
+
+
+def _brief(exc: Exception) -> str:
+    return str(exc).split(" at /")[0]  # drop the Rust source location

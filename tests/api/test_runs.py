@@ -1,12 +1,14 @@
 """Runs: queued, handed to a learner that trains for real, progress, the policy it uploads, cancel, failure."""
 
+import json
 import time
 
 import pytest
 from api_helpers import AUTH, api_settings, train_policy
 from fastapi.testclient import TestClient
 from tendril.api.app import create_app
-from tendril.api.storage import NotFound
+from tendril.api.schemas import RunRequest
+from tendril.api.storage import SCHEMA_VERSION, Conflict, NotFound, open_registry
 
 RUN = {"scenario": "planar", "robots": ["tendril-1"], "iterations": 200, "seed": 3, "executions": 4}
 
@@ -85,16 +87,42 @@ def test_a_run_the_learner_cannot_do_fails_with_its_error(client):
     assert "no feature table is shipped for scenario 'spatial'" in failed["error"]
 
 
-def test_a_policy_uploaded_with_the_run_id_is_linked_to_the_run(client, learners):
+def test_an_upload_naming_a_run_links_nothing_and_finish_links_only_the_runs_own_policy(client, learners):
     learners[0].gate.clear()
+    store = client.app.state.registry.runs
     run = start(client)
     wait_for(client, run["id"], {"running"})
-    uploaded = train_policy(seed=5, run_id=run["id"])  # as a remote learner would POST it
-    pid = client.post("/policies", content=uploaded.model_dump_json(),
-                      headers={**AUTH, "Content-Type": "application/json"}).json()["id"]
-    assert client.get(f"/runs/{run['id']}").json()["policy_id"] == pid
+    headers = {**AUTH, "Content-Type": "application/json"}
+    own = client.post("/policies", content=train_policy(seed=5, run_id=run["id"]).model_dump_json(),
+                      headers=headers).json()["id"]
+    foreign = client.post("/policies", content=train_policy(seed=6, run_id="someone-else").model_dump_json(),
+                          headers=headers).json()["id"]
+    assert client.get(f"/runs/{run['id']}").json()["policy_id"] is None  # naming the run proves nothing
+    with pytest.raises(Conflict, match="comes from run 'someone-else'"):
+        store.finish(run["id"], foreign, None)
+    assert client.get(f"/runs/{run['id']}").json()["status"] == "running"
+    assert store.finish(run["id"], own, None) is True
+    done = client.get(f"/runs/{run['id']}").json()
+    assert done["status"] == "succeeded" and done["policy_id"] == own
+    assert store.finish(run["id"], own, None) is False  # once finished, nothing links again
+    learners[0].gate.set()
+
+
+def test_a_run_records_the_learner_that_took_it_once(client, learners):
+    learners[0].gate.clear()
+    store = client.app.state.registry.runs
+    run = start(client)
+    assert store.get(run["id"]).learner is None
+    assert store.assign_learner(run["id"], "learner-a") is True
+    assert store.assign_learner(run["id"], "learner-b") is False  # the first acknowledgement holds
+    assert store.get(run["id"]).learner == "learner-a"
     client.post(f"/runs/{run['id']}/cancel", headers=AUTH)
     learners[0].gate.set()
+    other = start(client, iterations=20)
+    wait_for(client, other["id"], {"succeeded"})
+    assert store.assign_learner(other["id"], "learner-a") is False  # an ended run takes no learner
+    with pytest.raises(NotFound):
+        store.assign_learner("no-such-run", "learner-a")
 
 
 def test_the_run_store_refuses_impossible_reports(client):
@@ -118,5 +146,41 @@ def test_without_a_learner_runs_are_refused(tmp_path):
 
 
 def test_a_run_the_learner_refuses_is_created_failed(client):
-    run = start(client, iterations=10_000_000, executions=10_000)
+    run = start(client, iterations=1_000_000, executions=3)  # within the gateway's budget, not this learner's
     assert run["status"] == "failed" and "at most 2000000 iterations x executions" in run["error"]
+
+
+def test_a_run_over_the_work_budget_is_refused_before_it_exists(client):
+    reply = client.post("/runs", json={**RUN, "iterations": 10_000_000, "executions": 10_000}, headers=AUTH)
+    assert reply.status_code == 422
+    assert "100000000000 steps; a run may take at most 10000000" in " ".join(reply.json()["errors"])
+    assert client.post("/runs", json={**RUN, "iterations": 5_000_001, "executions": 2}, headers=AUTH).status_code == 422
+    assert client.get("/runs").json() == {"runs": []}
+    at_budget = start(client, iterations=10_000_000, executions=1)  # the bound itself is allowed
+    assert at_budget["request"]["iterations"] == 10_000_000
+
+
+def test_runs_stored_before_the_budget_still_read_back(client):
+    registry = client.app.state.registry
+    old = json.dumps({**RUN, "iterations": 10_000_000, "executions": 10_000, "warm_start": None,
+                      "link_profile": "none"})
+    with registry.db.transaction() as tx:  # as today's main stored such a run: refused by the learner, failed
+        tx.execute("INSERT INTO runs (id, status, scenario, request, iteration, total, error, created_at) "
+                   "VALUES ('old', 'failed', 'planar', ?, 0, 10000000, 'refused', '2025-01-01T00:00:00+00:00')",
+                   (old,))
+    reply = client.get("/runs/old")
+    assert reply.status_code == 200 and reply.json()["request"]["executions"] == 10_000
+    assert [r["id"] for r in client.get("/runs").json()["runs"]] == ["old"]
+
+
+def test_a_registry_of_schema_1_gains_the_learner_column(tmp_path):
+    registry = open_registry(tmp_path / "old.db")
+    run = registry.runs.create(RunRequest(**RUN))
+    with registry.db.transaction() as tx:  # back to schema 1, which had no learner column
+        tx.execute("ALTER TABLE runs DROP COLUMN learner")
+        tx.execute("PRAGMA user_version=1")
+    registry.close()
+    registry = open_registry(tmp_path / "old.db")
+    assert registry.db.read("PRAGMA user_version")[0][0] == SCHEMA_VERSION == 2
+    assert registry.runs.get(run.id).learner is None and registry.runs.assign_learner(run.id, "l1") is True
+    registry.close()

@@ -6,7 +6,12 @@ import time
 import httpx
 import pytest
 
+from tendril.api.schemas import RunRequest
+from tendril.api.storage import open_registry
+from tendril.api.zenoh_dispatch import ZenohDispatcher
 from tendril.processes import ProcessGroup, free_port, tendril_command
+from tendril.wire import LEARNER_JOBS_KEY, JobAccepted, RunStatus, parse_train_job, run_status_key
+from tendril.zenoh_config import open_session
 
 TOKEN = "test-token"
 
@@ -87,3 +92,34 @@ def test_deploy_fetches_a_policy_by_alias_and_reaches_the_goal(gateway, endpoint
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.startswith("goal in view:") and "S1 -> " in done.stdout
+
+
+def test_statuses_that_overtake_the_acknowledgement_still_count_and_only_the_learners(endpoint, tmp_path):
+    """A learner that reports before its acknowledgement reaches the gateway loses nothing; a forger
+    reporting in the same instant changes nothing."""
+    session = open_session("client", connect=[endpoint])
+
+    def fake_learner(query):  # reports first, then acknowledges: the order a fast run can produce
+        job = parse_train_job(query.payload.to_bytes())
+        for learner, state, error in (("quick-learner", "succeeded", None), ("forger", "failed", "forged")):
+            status = RunStatus(run_id=job.run_id, learner=learner, status=state, iteration=10, total=10, error=error)
+            session.put(run_status_key(job.run_id), status.to_json())
+        query.reply(LEARNER_JOBS_KEY, JobAccepted(accepted=job.run_id, learner="quick-learner").to_json())
+
+    jobs = session.declare_queryable(LEARNER_JOBS_KEY, fake_learner)
+    registry = open_registry(tmp_path / "registry.db")
+    dispatcher = ZenohDispatcher(registry, endpoint)
+    try:
+        run = registry.runs.create(RunRequest(scenario="planar", iterations=10))
+        dispatcher.submit(RunRequest(scenario="planar", iterations=10), run.id)
+        assert registry.runs.get(run.id).learner == "quick-learner"
+        deadline = time.monotonic() + 10
+        while registry.runs.get(run.id).status == "queued" and time.monotonic() < deadline:
+            time.sleep(0.05)
+        done = registry.runs.get(run.id)
+        assert (done.status, done.error, done.iteration) == ("succeeded", None, 10)
+    finally:
+        dispatcher.close()
+        jobs.undeclare()
+        session.close()
+        registry.close()

@@ -10,12 +10,14 @@ from tendril.policy_file import PolicyFile
 from tendril.processes import ProcessGroup, tendril_command
 from tendril.wire import LEARNER_JOBS_KEY, RunStatus, TrainJob, run_cancel_key, run_status_key
 
+LEARNER_ID = "job-learner"
+
 
 @pytest.fixture()
 def learner(endpoint, tmp_path):
     with ProcessGroup(tmp_path / "logs") as group:
         group.start("learner", tendril_command("learner", "--connect", endpoint, "--runs-dir", str(tmp_path / "runs")),
-                    ready="tendril learner ready")
+                    env={"TENDRIL_LEARNER_ID": LEARNER_ID}, ready="tendril learner ready")
         yield tmp_path / "runs"
 
 
@@ -39,10 +41,11 @@ def test_a_job_runs_to_a_policy_with_progress(session, learner):
     job = TrainJob(run_id="job-1", scenario="planar", robots=["clear-1"], iterations=400, seed=2, executions=2)
     seen, done, sub = watch(session, job.run_id)
     replies = submit(session, job.to_json())
-    assert json.loads(replies[0].ok.payload.to_bytes()) == {"accepted": "job-1"}
+    assert json.loads(replies[0].ok.payload.to_bytes()) == {"accepted": "job-1", "learner": LEARNER_ID}
     assert done.wait(60)
     sub.undeclare()
     assert seen[-1].status == "succeeded" and seen[-1].iteration == seen[-1].total == 800
+    assert {s.learner for s in seen} == {LEARNER_ID}  # every status names who sends it
     assert any(s.status == "running" for s in seen)
     policy = PolicyFile.model_validate_json((learner / "job-1" / "policy.json").read_text())
     assert policy.provenance.run_id == "job-1" and policy.provenance.executions == 2
@@ -51,8 +54,7 @@ def test_a_job_runs_to_a_policy_with_progress(session, learner):
 
 
 def test_bad_jobs_are_refused_and_the_learner_keeps_serving(session, learner):
-    for payload in (b"", b"{", b'{"run_id": "x"}', TrainJob(run_id="y", scenario="nope", robots=["a"],
-                                                              iterations=1).to_json()):
+    for payload in (b"", b"{", b'{"run_id": "x"}', b'{"run_id": "y", "scenario": "nope", "iterations": 1}'):
         replies = submit(session, payload)
         assert replies and replies[0].err is not None
         assert "error" in json.loads(replies[0].err.payload.to_bytes())

@@ -5,6 +5,7 @@ proximal section towards +x hits it) and S7 forbidden: from the straight state
 S8 (index 7) action 2 collides, action 3 enters S7, action 0 is free.
 """
 
+import itertools
 import json
 
 import cv2
@@ -117,6 +118,15 @@ def test_a_failed_render_leaves_the_robot_unmoved(handler, monkeypatch):
         (b'{"run": 3, "seq": true, "op": "step", "action": 1}', None, None, "run"),
         (json.dumps({"run": "r", "seq": 9, "op": "step", "action": 1, "pad": "x" * MAX_COMMAND_BYTES}).encode(),
          None, None, "more than the limit of 4096"),
+        # run and seq are echoed only when a valid command could carry them
+        (json.dumps({"run": "r", "seq": 2**70, "op": "step", "action": 1}).encode(), "r", None, "seq"),
+        (b'{"run": "r", "seq": -5, "op": "step", "action": 1}', "r", None, "seq"),
+        (json.dumps({"run": "x" * 129, "seq": 10, "op": "step", "action": 1}).encode(), None, 10, "run"),
+        (b'{"run": "", "seq": 11, "op": "step", "action": 1}', None, 11, "run"),
+        (json.dumps({"run": "x" * 128, "seq": 2**63 - 1, "op": "step", "action": 9}).encode(),
+         "x" * 128, 2**63 - 1, "action 9 is outside"),
+        (json.dumps({"run": "x" * 10_000, "seq": 12, "op": "step", "action": 1}).encode(),
+         None, None, "more than the limit of 4096"),
     ],
 )
 def test_bad_commands_get_an_error_and_change_nothing(handler, raw, run, seq, message):
@@ -127,3 +137,53 @@ def test_bad_commands_get_an_error_and_change_nothing(handler, raw, run, seq, me
     assert (error.run, error.seq, error.state) == (run, seq, STRAIGHT)
     assert message in error.error
     assert handler.scene.state == STRAIGHT
+
+
+def test_an_error_text_stays_short_however_many_fields_are_wrong(handler):
+    from tendril.robot_sim.commands import MAX_ERROR_CHARS
+
+    command = {"run": "r", "seq": 1, "op": "step", "action": 1}
+    command.update({f"{i:x}": 0 for i in range(500)})  # 4 KB of unknown fields, an error each
+    raw = json.dumps(command, separators=(",", ":")).encode()
+    assert len(raw) <= MAX_COMMAND_BYTES
+    reply = handler.handle(raw)
+    error = parse_state_message(reply.meta_json)
+    assert error.error.startswith("invalid command: 0: Extra inputs are not permitted")
+    assert error.error.endswith("more characters)") and len(error.error) < MAX_ERROR_CHARS + 40
+    assert len(reply.meta_json) < len(raw)  # no amplification: the answer is smaller than the question
+
+
+def ticking(handler, monkeypatch):
+    """A clock that moves on every reply, so a re-applied command is told from a remembered one."""
+    ticks = itertools.count(1000)
+    monkeypatch.setattr(handler, "clock", lambda: float(next(ticks)))
+
+
+def reset_of(run):
+    return Command(run=run, seq=0, op="reset", state=STRAIGHT).to_json()
+
+
+def test_a_flood_of_distinct_runs_grows_no_map_beyond_the_reply_cache(handler, monkeypatch):
+    from tendril.robot_sim.commands import REPLY_CACHE_ENTRIES
+
+    ticking(handler, monkeypatch)
+    runs = [f"flood-{i:05d}" for i in range(REPLY_CACHE_ENTRIES + 500)]
+    first = {run: handler.handle(reset_of(run)) for run in runs}
+    for run in runs:  # steps from runs that do not own the robot: refused, and remembered nowhere
+        handler.handle(Command(run=f"stray-{run}", seq=1, op="step", action=FREE).to_json())
+    sizes = {name: len(v) for name, v in vars(handler).items() if isinstance(v, dict | list | set | tuple)}
+    assert max(sizes.values()) == REPLY_CACHE_ENTRIES, sizes  # the reply cache, full; nothing larger
+    assert handler.handle(reset_of(runs[-1])) == first[runs[-1]]  # the newest is still remembered
+    assert handler.handle(reset_of(runs[0])) != first[runs[0]]  # the oldest was forgotten: applied as new
+
+
+def test_the_reply_cache_stays_within_its_byte_bound(handler, monkeypatch):
+    from tendril.robot_sim import commands
+
+    ticking(handler, monkeypatch)
+    size = handler.handle(reset_of("bytes-00")).size  # every reply here is as large: same state, same run length
+    monkeypatch.setattr(commands, "REPLY_CACHE_BYTES", int(3.5 * size))  # room for three
+    runs = [f"bytes-{i:02d}" for i in range(1, 11)]
+    first = {run: handler.handle(reset_of(run)) for run in runs}
+    assert all(handler.handle(reset_of(run)) == first[run] for run in runs[-3:])
+    assert handler.handle(reset_of(runs[-4])) != first[runs[-4]]

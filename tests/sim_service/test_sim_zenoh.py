@@ -299,3 +299,56 @@ def test_retransmission_over_a_lossy_duplicating_link_never_moves_twice(client):
         action = RIGHT if i % 2 == 0 else LEFT
         expected += 1 if action == RIGHT else -1
         assert beta.step(action).meta.state == expected
+
+
+def wait_for_stats(robot, predicate, timeout_s=5.0):
+    """The robot's link_stats (from info) once predicate(stats) holds; the last seen otherwise."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate(stats := robot.info().link_stats) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return stats
+
+
+def test_a_full_inbound_link_drops_counts_and_keeps_serving(client, collect, learner_session, sim_host, monkeypatch):
+    alpha = client("alpha")
+    monkeypatch.setattr(sim_host.robots["alpha"].inbound, "max_queued", 3)
+    alpha.link(LinkChange(profile="none", delay_ms=500.0))
+    before = alpha.info().link_stats["inbound"].dropped_full
+    state = collect("alpha", "state")
+    run = uuid.uuid4().hex
+    for seq in range(10):
+        put_command(learner_session, "alpha", run=run, seq=seq, op="goto", state=STRAIGHT)
+    stats = wait_for_stats(alpha, lambda s: s["inbound"].dropped_full == before + 7)
+    assert (stats["inbound"].queued, stats["inbound"].dropped_full - before) == (3, 7)
+    assert state.wait_until(lambda messages: len([m for _, m in messages if m.run == run]) == 3)
+    time.sleep(0.3)  # nothing else of this run comes: the seven were dropped, not delayed
+    assert sorted(m.seq for _, m in state.messages() if m.run == run) == [0, 1, 2]
+    alpha.link(LinkChange(profile="none"))
+    assert alpha.goto(3).meta.state == 3
+
+
+def test_commands_beyond_the_robots_inbox_are_dropped_and_counted(client, learner_session, sim_host, monkeypatch):
+    """A robot that cannot keep up holds 4 waiting commands here (1024 in service), not all of a flood."""
+    service = sim_host.robots["alpha"]
+    alpha = client("alpha")
+    monkeypatch.setattr(service._inbox, "maxsize", 4)
+    entered, release = threading.Event(), threading.Event()
+    handle = service.handler.handle
+
+    def slow(raw):
+        entered.set()
+        release.wait(5.0)
+        return handle(raw)
+
+    monkeypatch.setattr(service.handler, "handle", slow)
+    before = alpha.info().link_stats["inbound"].dropped_full
+    run = uuid.uuid4().hex
+    put_command(learner_session, "alpha", run=run, seq=0, op="goto", state=STRAIGHT)
+    assert entered.wait(5.0)  # the worker is busy with seq 0 ...
+    for seq in range(1, 10):  # ... so 4 of these wait and 5 are dropped
+        put_command(learner_session, "alpha", run=run, seq=seq, op="goto", state=STRAIGHT)
+    stats = wait_for_stats(alpha, lambda s: s["inbound"].dropped_full == before + 5)
+    assert stats["inbound"].dropped_full - before == 5
+    release.set()
+    monkeypatch.setattr(service.handler, "handle", handle)
+    assert alpha.goto(4).meta.state == 4  # the robot serves again once it has caught up

@@ -1,7 +1,9 @@
-"""The link layer on its own: the drawn fates follow the settings, the scheduler pipelines."""
+"""The link layer on its own: the drawn fates follow the settings, the scheduler pipelines, the queue is bounded."""
 
 import threading
 import time
+import tracemalloc
+from functools import partial
 
 import numpy as np
 import pytest
@@ -103,3 +105,63 @@ def test_closing_drops_what_is_in_flight():
     link.send(lambda: arrived.append(2))  # after close: lost, no error
     time.sleep(0.1)
     assert arrived == []
+
+
+def wait_for(predicate, timeout_s=2.0):
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_a_full_link_drops_beyond_its_bound_counts_it_and_keeps_serving(scheduler):
+    link = Link(LinkSettings(delay_ms=200.0), scheduler, seeded_rng(1), max_queued=5)
+    arrived = []
+    for i in range(20):
+        link.send(lambda i=i: arrived.append(i), size=10)
+    assert link.stats().model_dump() == {"queued": 5, "queued_bytes": 50, "lost": 0, "dropped_full": 15}
+    assert wait_for(lambda: len(arrived) == 5)
+    assert arrived == [0, 1, 2, 3, 4]  # the first five got in; the rest found the queue full
+    assert (link.stats().queued, link.stats().queued_bytes) == (0, 0)  # delivered copies give their room back
+    for i in range(20, 23):
+        link.send(lambda i=i: arrived.append(i), size=10)
+    assert wait_for(lambda: len(arrived) == 8)
+    assert arrived[5:] == [20, 21, 22] and link.stats().dropped_full == 15
+
+
+def test_the_byte_bound_holds_whatever_the_message_count(scheduler):
+    link = Link(LinkSettings(delay_ms=200.0), scheduler, seeded_rng(1), max_queued_bytes=1000)
+    for size in (300, 300, 300, 300, 2000, 100):  # the 4th and the 2000 do not fit; 100 fills it exactly
+        link.send(lambda: None, size=size)
+    assert link.stats().model_dump(include={"queued", "queued_bytes", "dropped_full"}) == {
+        "queued": 4, "queued_bytes": 1000, "dropped_full": 2}
+
+
+def test_lost_and_dropped_for_lack_of_room_are_counted_apart(scheduler):
+    link = Link(LinkSettings(delay_ms=5000.0, loss=0.3), scheduler, seeded_rng(2), max_queued=100)
+    for _ in range(1000):
+        link.send(lambda: None, size=1)
+    stats = link.stats()
+    assert stats.queued == 100
+    assert 250 < stats.lost < 350  # about 30 % lost by the emulation, whether or not there was room
+    assert stats.lost + stats.queued + stats.dropped_full == 1000
+
+
+def test_the_memory_a_flooded_link_holds_stays_bounded(scheduler):
+    """50 000 payloads of 1 KB sent into a 10 s delay: the link keeps 1000 of them, about 1 MB, not 50 MB."""
+    link = Link(LinkSettings(delay_ms=10_000.0), scheduler, seeded_rng(1), max_queued=1000)
+    sink = []
+    tracemalloc.start()
+    try:
+        for _ in range(50_000):
+            link.send(partial(sink.append, bytes(1024)), size=1024)
+        held, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert link.stats().queued_bytes == 1000 * 1024
+    assert held < 3 * 1024 * 1024
+
+
+def test_a_link_must_have_room(scheduler):
+    with pytest.raises(ValueError, match="at least one message and one byte"):
+        Link(LinkSettings(), scheduler, seeded_rng(1), max_queued=0)

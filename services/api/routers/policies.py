@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import json
 from typing import Annotated
+from urllib.parse import quote
 
-from fastapi import APIRouter, Depends, Path, Query, Response, status
+import anyio
+from fastapi import APIRouter, Depends, Path, Query, Request, Response, status
 
 from tendril.policy_file import ActionTable, PolicyFile
 
 from ..auth import require_read, require_write
 from ..deps import policy_labels, registry, stored_policy
-from ..errors import ERROR_RESPONSES
+from ..errors import ERROR_RESPONSES, body_as
 from ..schemas import (
     MAX_ID,
     PolicyCreated,
@@ -25,12 +27,18 @@ from ..schemas import (
     TagsRequest,
     ThetaHistory,
 )
-from ..storage import Registry
+from ..storage import PolicyMeta, Registry
 from ..views import detail_bytes, download_filename, summary
 
 router = APIRouter(tags=["policies"], responses=ERROR_RESPONSES)
 IdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="the policy's numeric id")]
 THETA_COMPONENTS = ["dI_avg", "dS_obj", "B"]
+UPLOAD_PATH = "/policies"  # POST: the uploads app.py's RequestGate bounds in number
+# The upload reads its body itself (see upload_policy), so its schema is declared here; PolicyFile
+# is in the components because GET .../download answers with it.
+POLICY_BODY = {"required": True, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/PolicyFile"}}}}
+# RFC 5987 attr-char beyond what urllib.parse.quote always keeps (letters, digits, "_.-~")
+ATTR_CHARS = "!#$&+^`|"
 
 
 @router.get("/policies", response_model=PolicyList, dependencies=[Depends(require_read)])
@@ -43,12 +51,21 @@ def list_policies(reg: Annotated[Registry, Depends(registry)], scenario: Scenari
     return PolicyList(policies=[PolicySummary(**summary(m, reg.policies.labels(m.id))) for m in metas])
 
 
-@router.post("/policies", response_model=PolicyCreated, status_code=status.HTTP_201_CREATED,
-             dependencies=[Depends(require_write)],
+@router.post(UPLOAD_PATH, response_model=PolicyCreated, status_code=status.HTTP_201_CREATED,
+             dependencies=[Depends(require_write)], openapi_extra={"requestBody": POLICY_BODY},
              responses={200: {"model": PolicyCreated, "description": "an identical policy was stored already"}})
-def upload_policy(policy: PolicyFile, response: Response, reg: Annotated[Registry, Depends(registry)]) -> PolicyCreated:
+async def upload_policy(request: Request, response: Response,
+                        reg: Annotated[Registry, Depends(registry)]) -> PolicyCreated:
     """Store a new immutable version. Re-uploading the same policy returns the stored version (200)."""
-    meta, created = reg.policies.add(policy)
+    body, content_type = await request.body(), request.headers.get("content-type")
+
+    def store() -> tuple[PolicyMeta, bool]:
+        return reg.policies.add(body_as(PolicyFile, body, content_type))
+
+    # Parsing and storing a body of megabytes takes long enough to stall the event loop, so it
+    # runs in a worker thread; and in one only (app.state.upload_limiter): it holds the GIL in long
+    # C calls, and several such threads at once would keep the loop, and /health, waiting in turn.
+    meta, created = await anyio.to_thread.run_sync(store, limiter=request.app.state.upload_limiter)
     if not created:
         response.status_code = status.HTTP_200_OK
     response.headers["Location"] = f"/policies/{meta.id}"
@@ -67,7 +84,14 @@ async def download_policy(policy_id: IdPath, reg: Annotated[Registry, Depends(re
     stored = await stored_policy(reg.policies, policy_id)
     return Response(stored.body, media_type="application/json", headers={
         "ETag": f'"{stored.meta.checksum}"',
-        "Content-Disposition": f'attachment; filename="{download_filename(stored.meta)}"'})
+        "Content-Disposition": content_disposition(download_filename(stored.meta))})
+
+
+def content_disposition(filename: str) -> str:
+    """An attachment header per RFC 6266: an ASCII ``filename`` for old clients, with anything but
+    letters, digits and ``._+-`` as ``_``, and the exact name as ``filename*`` (RFC 5987, UTF-8)."""
+    fallback = "".join(c if c.isascii() and (c.isalnum() or c in "._+-") else "_" for c in filename)
+    return f"attachment; filename=\"{fallback}\"; filename*=UTF-8''{quote(filename, safe=ATTR_CHARS)}"
 
 
 @router.get("/policies/{policy_id}/table", response_model=ActionTable, dependencies=[Depends(require_read)])

@@ -1,11 +1,13 @@
-"""The web page: the policies, and one policy's state graph and theta plot (HTML rendered here)."""
+"""The web page: the policies, and one policy's state graph and theta plot (HTML rendered here);
+and the API's own docs (/docs, /redoc, /openapi.json), which are reads like the rest."""
 
 from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path
-from fastapi.responses import HTMLResponse
+from fastapi import APIRouter, Depends, Path, Request
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.responses import HTMLResponse, JSONResponse
 
 from tendril.policy_file import PolicyFile
 
@@ -32,3 +34,19 @@ def policy(policy_id: Annotated[int, Path(ge=1, le=MAX_ID)],
     stored = reg.policies.get(policy_id)
     parsed = PolicyFile.model_validate_json(stored.body)
     return HTMLResponse(policy_page(stored.meta, reg.policies.labels(policy_id), parsed))
+
+
+# FastAPI's own docs routes would be open to anyone; these take the read token when reads do.
+@router.get("/openapi.json", response_class=JSONResponse)
+def openapi(request: Request) -> JSONResponse:
+    return JSONResponse(request.app.openapi())
+
+
+@router.get("/docs")
+def swagger(request: Request) -> HTMLResponse:
+    return get_swagger_ui_html(openapi_url="/openapi.json", title=f"{request.app.title} - Swagger UI")
+
+
+@router.get("/redoc")
+def redoc(request: Request) -> HTMLResponse:
+    return get_redoc_html(openapi_url="/openapi.json", title=f"{request.app.title} - ReDoc")

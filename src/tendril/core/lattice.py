@@ -14,10 +14,15 @@ every state. The numbering is documented in ``docs/lattice.md``:
 For the planar two-section scenario this gives Table I exactly: a 3 x 5 grid,
 rows the proximal section, columns the distal one, actions up, stay, down,
 left, stay, right.
+
+A lattice has at most MAX_STATES states and MAX_DOF_VALUES values per DoF.
 """
 
 from __future__ import annotations
 
+import math
+import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -25,6 +30,33 @@ import numpy as np
 
 OFF_LATTICE = -1
 STEPS = (-1, 0, 1)
+
+# The learner, the gateway and the renderer allocate per state (features,
+# policy tables, images) and per state x action (the neighbour table), so a
+# lattice beyond these bounds would cost gigabytes and minutes. The paper's
+# lattices have 15 and 135 states.
+MAX_STATES = 100_000
+MAX_DOF_VALUES = 64
+STATE_NAME = re.compile(r"S([1-9][0-9]*)")  # S1, S2, ...: no sign, no leading zeros
+
+
+def lattice_size(sizes: Sequence[int]) -> int:
+    """How many states a lattice with these DoF sizes has: the product of the sizes."""
+    return math.prod(sizes)
+
+
+def check_lattice_size(sizes: Sequence[int]) -> None:
+    """ValueError when DoFs of these sizes make a lattice beyond MAX_DOF_VALUES or MAX_STATES.
+
+    Computed from the sizes alone, so a refused lattice allocates nothing.
+    """
+    widest = max(sizes, default=0)
+    if widest > MAX_DOF_VALUES:
+        raise ValueError(f"a DoF has {widest} values; at most {MAX_DOF_VALUES} are allowed")
+    n = lattice_size(sizes)
+    if n > MAX_STATES:
+        raise ValueError(f"the lattice would have {n} states ({' x '.join(map(str, sizes))}); "
+                         f"at most {MAX_STATES} are allowed")
 
 
 @dataclass(frozen=True)
@@ -54,6 +86,7 @@ class Lattice:
             raise ValueError("a lattice needs at least one DoF")
         if any(d.size < 1 for d in self.dofs):
             raise ValueError("every DoF needs at least one value")
+        check_lattice_size(self.shape)
         if self.action_labels is not None and len(self.action_labels) != self.n_actions:
             raise ValueError(f"{len(self.action_labels)} action labels given for {self.n_actions} actions")
 
@@ -67,7 +100,7 @@ class Lattice:
 
     @property
     def n_states(self) -> int:
-        return int(np.prod(self.shape))
+        return lattice_size(self.shape)
 
     @property
     def n_actions(self) -> int:
@@ -75,7 +108,20 @@ class Lattice:
 
     @property
     def state_names(self) -> list[str]:
-        return [f"S{k + 1}" for k in range(self.n_states)]
+        """Every state's name, in index order; for one state use state_name (no list is built)."""
+        return [self.state_name(k) for k in range(self.n_states)]
+
+    def state_name(self, state: int) -> str:
+        """The name of 0-based state ``state``: ``S{state + 1}``."""
+        self._check_state(state)
+        return f"S{state + 1}"
+
+    def state_index(self, name: str) -> int:
+        """The 0-based index of a state name (``S1`` is 0); ValueError for a name not on the lattice."""
+        match = STATE_NAME.fullmatch(name)
+        if match is None or int(match.group(1)) > self.n_states:
+            raise ValueError(f"{name!r} is not a state of this lattice (S1..S{self.n_states})")
+        return int(match.group(1)) - 1
 
     @property
     def action_names(self) -> list[str]:
@@ -111,17 +157,18 @@ class Lattice:
     def neighbours(self) -> np.ndarray:
         """``neighbours[s, a]``: target state, OFF_LATTICE (-1) beyond a limit."""
         table = np.full((self.n_states, self.n_actions), OFF_LATTICE, dtype=np.int64)
-        for s in range(self.n_states):
-            here = list(np.unravel_index(s, self.shape))
-            for a in range(self.n_actions):
-                d, step = a // len(STEPS), STEPS[a % len(STEPS)]
-                moved = here[d] + step
-                if self.dofs[d].wrap:
-                    moved %= self.dofs[d].size
-                if 0 <= moved < self.dofs[d].size:
-                    target = list(here)
-                    target[d] = moved
-                    table[s, a] = np.ravel_multi_index(target, self.shape)
+        # every state's DoF indices at once, (n_dofs, n_states) in ravel order: one pass per action,
+        # not per state and action, so the largest lattice allowed takes milliseconds
+        here = np.indices(self.shape).reshape(len(self.dofs), -1)
+        for a in range(self.n_actions):
+            d, step = a // len(STEPS), STEPS[a % len(STEPS)]
+            moved = here[d] + step
+            if self.dofs[d].wrap:
+                moved %= self.dofs[d].size
+            inside = (moved >= 0) & (moved < self.dofs[d].size)
+            target = here[:, inside].copy()
+            target[d] = moved[inside]
+            table[inside, a] = np.ravel_multi_index(tuple(target), self.shape)
         table.setflags(write=False)
         return table
 

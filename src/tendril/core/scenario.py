@@ -14,7 +14,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from .lattice import Dof, Lattice
+from .lattice import MAX_DOF_VALUES, Dof, Lattice, check_lattice_size
 
 Vec3 = tuple[float, float, float]
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
@@ -27,8 +27,10 @@ class Strict(BaseModel):
 class Section(Strict):
     name: str = Field(min_length=1)
     length_m: float = Field(gt=0.0, le=10.0)
-    bending_deg: list[float] = Field(min_length=1, description="lattice values of the bending angle")
-    phi_deg: list[float] | None = Field(None, min_length=1, description="bending planes; omit for planar")
+    bending_deg: list[float] = Field(min_length=1, max_length=MAX_DOF_VALUES,
+                                     description="lattice values of the bending angle")
+    phi_deg: list[float] | None = Field(None, min_length=1, max_length=MAX_DOF_VALUES,
+                                        description="bending planes; omit for planar")
     phi_wrap: bool = Field(False, description="phi steps wrap around (last value +1 gives the first)")
 
     @field_validator("bending_deg", "phi_deg")
@@ -46,6 +48,22 @@ class Robot(Strict):
     links_per_section: int = Field(12, ge=2, le=200)
     radius_m: float = Field(0.005, gt=0.0, le=0.2)
     action_labels: list[str] | None = None
+
+    @model_validator(mode="after")
+    def _bounded_lattice(self) -> Robot:
+        # From the value-list lengths alone, before any lattice exists: every
+        # reader of a scenario (CLI, learner, gateway) refuses a huge one at once.
+        check_lattice_size(self.dof_sizes())
+        return self
+
+    def dof_sizes(self) -> list[int]:
+        """The number of values of each DoF, in lattice order (section by section, kappa before phi)."""
+        sizes: list[int] = []
+        for sec in self.sections:
+            sizes.append(len(sec.bending_deg))
+            if sec.phi_deg is not None:
+                sizes.append(len(sec.phi_deg))
+        return sizes
 
 
 class Camera(Strict):
@@ -155,8 +173,7 @@ class Scenario(Strict):
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
         lattice = self.lattice()
-        known = set(lattice.state_names)
-        unknown = [s for s in self.virtual_obstacles.states if s not in known]
+        unknown = [s for s in self.virtual_obstacles.states if not _is_state(lattice, s)]
         if unknown:
             raise ValueError(f"virtual_obstacles.states names unknown states {unknown} (valid: S1..S{lattice.n_states})")
         return self
@@ -177,4 +194,14 @@ class Scenario(Strict):
         return math.fsum(s.length_m for s in self.robot.sections)
 
     def virtual_state_indices(self) -> list[int]:
-        return sorted(int(s[1:]) - 1 for s in self.virtual_obstacles.states)
+        lattice = self.lattice()
+        return sorted(lattice.state_index(s) for s in self.virtual_obstacles.states)
+
+
+def _is_state(lattice: Lattice, name: str) -> bool:
+    """Whether ``name`` names a state of ``lattice``, without listing the lattice's names."""
+    try:
+        lattice.state_index(name)
+    except ValueError:
+        return False
+    return True

@@ -12,6 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from ..errors import InputError
 from ..files import load_feature_table, load_scenario, write_json
+from ..options import zenoh_config_option
 
 
 def progress_bar(console: Console) -> Progress:
@@ -29,6 +30,7 @@ def planar(
     connect: str = typer.Option(None, "--connect", help="use the robots of this running router"),
     robots: int = typer.Option(15, "--robots", min=1, max=64, help="robots (parallel executions) to start"),
     robot: list[str] = typer.Option(None, "--robot", help="with --connect: the running robots' ids"),
+    zenoh_config: Path = zenoh_config_option(),
 ) -> None:
     """Table I: 10 runs from each of the 15 start states, 1500 iterations each; the mean policy.
 
@@ -47,7 +49,8 @@ def planar(
 
         ids = list(robot) if connect and robot else [f"planar-{k}" for k in range(robots)]
         starts = protocol_starts(lattice, runs_per_state).tolist()
-        with pipeline_session(scenario, ids, connect, log_dir=out / "logs") as session, progress_bar(console) as bar:
+        with (pipeline_session(scenario, ids, connect, log_dir=out / "logs", zenoh_config=zenoh_config) as session,
+          progress_bar(console) as bar):
             task = bar.add_task(f"{len(starts)} runs on {len(ids)} robots over Zenoh", total=len(starts) * steps)
             records = run_remote(session, sc, ids, starts, seed, steps, f"planar-{seed}",
                                  progress=lambda done, total: bar.update(task, completed=done))
@@ -105,6 +108,7 @@ def spatial(
     scenario: str = typer.Option("spatial", "--scenario"),
     connect: str = typer.Option(None, "--connect", help="use the robots of this running router"),
     robot: list[str] = typer.Option(None, "--robot", help="with --connect: the running robots' ids"),
+    zenoh_config: Path = zenoh_config_option(),
 ) -> None:
     """Fig. 4: theta against iteration on the 135-state lattice, mean and spread over 5 runs."""
     from .convergence import plot_convergence, summary
@@ -112,7 +116,8 @@ def spatial(
 
     console = Console()
     sc, steps, starts, ids = random_start_runs(scenario, seed, runs, iterations, "spatial", connect, robot)
-    with pipeline_session(scenario, ids, connect, log_dir=out / "logs") as session, progress_bar(console) as bar:
+    with (pipeline_session(scenario, ids, connect, log_dir=out / "logs", zenoh_config=zenoh_config) as session,
+          progress_bar(console) as bar):
         task = bar.add_task(f"{runs} runs on {len(ids)} robots over Zenoh", total=runs * steps)
         records = run_remote(session, sc, ids, starts, seed, steps, f"spatial-{seed}",
                              progress=lambda done, total: bar.update(task, completed=done))
@@ -127,7 +132,7 @@ def spatial(
 
 
 def sweep(name: str, out: Path, seed: int, samples: int, iterations: int | None, scenario: str,
-          connect: str | None, robot: list[str] | None) -> None:
+          connect: str | None, robot: list[str] | None, zenoh_config: Path | None = None) -> None:
     from .convergence import SWEEPS, plot_sweep, summary, with_learning
     from .pipeline import pipeline_session, records_theta, run_remote
 
@@ -135,7 +140,8 @@ def sweep(name: str, out: Path, seed: int, samples: int, iterations: int | None,
     base, steps, starts, ids = random_start_runs(scenario, seed, samples, iterations, "sweep", connect, robot)
     plan = SWEEPS[name]
     results, data = {}, {}
-    with pipeline_session(scenario, ids, connect, log_dir=out / "logs") as session, progress_bar(console) as bar:
+    with (pipeline_session(scenario, ids, connect, log_dir=out / "logs", zenoh_config=zenoh_config) as session,
+          progress_bar(console) as bar):
         task = bar.add_task(f"{name} sweep, {samples} samples per value", total=len(plan["values"]) * samples * steps)
         for i, value in enumerate(plan["values"]):
             sc = with_learning(base, **plan["fixed"], **{name: value})
@@ -161,8 +167,9 @@ def sweep_command(name: str):
         scenario: str = typer.Option("spatial", "--scenario"),
         connect: str = typer.Option(None, "--connect"),
         robot: list[str] = typer.Option(None, "--robot"),
+        zenoh_config: Path = zenoh_config_option(),
     ) -> None:
-        sweep(name, out, seed, samples, iterations, scenario, connect, robot)
+        sweep(name, out, seed, samples, iterations, scenario, connect, robot, zenoh_config)
 
     other = "beta 0.2" if name == "alpha" else "alpha 0.1"
     figure = "Fig. 5" if name == "alpha" else "Fig. 6"

@@ -23,15 +23,22 @@ from ..zenoh_config import open_session
 
 @contextlib.contextmanager
 def pipeline_session(scenario_ref: str, robots: list[str], connect: str | None = None,
-                     link_args: tuple[str, ...] = (), log_dir: Path | None = None) -> Iterator:
-    """A learner's Zenoh session with ``robots`` being served, started here unless ``connect``."""
+                     link_args: tuple[str, ...] = (), log_dir: Path | None = None,
+                     zenoh_config: Path | None = None) -> Iterator:
+    """A learner's Zenoh session with ``robots`` being served, started here unless ``connect``.
+
+    ``zenoh_config`` (a Zenoh JSON5 file, docs/security.md) applies to a running router's plane only.
+    """
     with contextlib.ExitStack() as stack:
         if connect is None:
             group = stack.enter_context(ProcessGroup(log_dir))
             connect = f"tcp/127.0.0.1:{free_port()}"
             start_router(group, connect)
             start_sim(group, connect, robots, scenario_ref, link_args)
-        session = open_session("client", connect=[connect], connect_timeout_s=10.0)
+        else:
+            group = None
+        session = open_session("client", connect=[connect], connect_timeout_s=10.0,
+                               config_file=None if group else zenoh_config)
         stack.callback(session.close)
         yield session
 
