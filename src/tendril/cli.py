@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "tendril.api.cli",
     "tendril.up",
     "tendril.health",
+    "tendril.security.cli",
 )
 
 

@@ -1,9 +1,15 @@
 """`tendril up`: the whole system on one machine, as separate processes, learning one policy.
 
-Router, robot service, gateway and learner start on embedded defaults (a
+Router, robot services, gateway and learner start on embedded defaults (a
 Python Zenoh router, SQLite); a planar training run goes through the gateway
 to the learner; its policy comes back over REST and is printed with the
 address of the web page. Every child is stopped on exit, Ctrl-C included.
+
+The plane is secure by default: a CA and one certificate per process (made
+once in DATA/pki), ``tls/`` with mutual authentication, and the router's
+access control (docs/security.md). Each robot runs in its own process under
+its own identity, so that one robot cannot speak for another.
+``--insecure`` gives the plain ``tcp/`` plane, with a warning.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from rich.console import Console
 from .errors import InputError
 
 STARTUP_TIMEOUT_S = 180.0
+LEARNER_ID = "learner-1"
 
 
 def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
@@ -36,22 +43,23 @@ def up(
     seed: int = typer.Option(0, "--seed"),
     router_port: int = typer.Option(7447, "--router-port", min=1, max=65535),
     port: int = typer.Option(8000, "--port", min=1, max=65535, help="the gateway's HTTP port"),
-    data: Path = typer.Option(Path(".tendril"), "--data", help="registry, checkpoints and logs live here"),
+    data: Path = typer.Option(Path(".tendril"), "--data", help="registry, checkpoints, certificates and logs live here"),
+    insecure: bool = typer.Option(False, "--insecure", help="plain tcp/ without certificates or access control"),
 ) -> None:
     """Start router, robots, learner and gateway; train a planar policy through the gateway; show it."""
     try:
-        _up(exit_after_train, link_profile, iterations, executions, robots, seed, router_port, port, data)
+        _up(exit_after_train, link_profile, iterations, executions, robots, seed, router_port, port, data, insecure)
     except RuntimeError as exc:  # a service failed to start or the run failed: say which, no traceback
         Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False)
         raise typer.Exit(1) from None
 
 
 def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: int, robots: int, seed: int,
-        router_port: int, port: int, data: Path) -> None:
+        router_port: int, port: int, data: Path, insecure: bool) -> None:
     import httpx
 
     from .experiments.report import print_beside_paper
-    from .processes import ProcessGroup, tendril_command
+    from .processes import SIM_READY, ProcessGroup, start_router, start_sim, tendril_command
     from .wire import LINK_PROFILES
 
     if link_profile not in LINK_PROFILES:
@@ -60,29 +68,55 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
         if port_in_use(p):
             raise InputError(f"port {p} for the {what} is taken (another `tendril up`?); choose another with {flag}")
     console = Console()
-    endpoint = f"tcp/127.0.0.1:{router_port}"
     url = f"http://127.0.0.1:{port}"
     token = os.environ.get("TENDRIL_API_TOKEN") or secrets.token_urlsafe(24)
-    env = {"TENDRIL_API_TOKEN": token, "TENDRIL_DB": str(data / "registry.db"), "TENDRIL_ROUTER_ENDPOINT": endpoint}
     robot_ids = [f"tendril-{k + 1}" for k in range(robots)]
+    base_env = {"TENDRIL_API_TOKEN": token, "TENDRIL_DB": str(data / "registry.db"), "TENDRIL_LEARNER_ID": LEARNER_ID}
+    if insecure:
+        endpoint = f"tcp/127.0.0.1:{router_port}"
+        Console(stderr=True).print(
+            "[bold yellow]warning:[/] --insecure: plain tcp/ without certificates or access control; anyone who "
+            f"reaches {endpoint} controls the robots and can poison the policies served", highlight=False)
+        env_of = {name: base_env for name in ("router", "robot_sim", "api", "learner", *robot_ids)}
+    else:
+        from .secure_plane import GATEWAY_ID, ROUTER_ID, secure_plane
+
+        plane = secure_plane(data, router_port, robot_ids, LEARNER_ID)
+        endpoint = plane.endpoint
+
+        def env_for(role: str, name: str) -> dict[str, str]:
+            return {**base_env, "TENDRIL_ZENOH_CONFIG": str(plane.config(role, name))}
+
+        env_of = {"router": env_for("router", ROUTER_ID), "api": env_for("gateway", GATEWAY_ID),
+                  "learner": env_for("learner", LEARNER_ID), **{r: env_for("robot", r) for r in robot_ids}}
     started = time.monotonic()
     stop = _stop_on_signals()
     with ProcessGroup(data / "logs") as group:
         with console.status("starting router, robots, gateway and learner") as status:
-            group.start("router", tendril_command("router", "--listen", endpoint), ready="ready", timeout_s=30)
+            start_router(group, endpoint, env=env_of["router"])
             status.update("router up; starting the robots (the renderer's first picture takes a few seconds)")
-            sim = tendril_command("sim", "--connect", endpoint, "--link-profile", link_profile)
-            for robot in robot_ids:
-                sim += ["--robot", robot]
-            group.start("robot_sim", sim, ready="tendril sim ready", ready_count=robots, timeout_s=STARTUP_TIMEOUT_S,
-                        env=env)
-            group.start("api", tendril_command("api", "--port", str(port), "--connect", endpoint), env=env)
+            link = ["--link-profile", link_profile]
+            if insecure:
+                start_sim(group, endpoint, robot_ids, link_args=link, name="robot_sim", timeout_s=STARTUP_TIMEOUT_S,
+                          env=env_of["robot_sim"])
+            else:  # one process, and so one identity, per robot
+                sims = [start_sim(group, endpoint, [r], link_args=link, name=f"robot_sim-{r}", env=env_of[r],
+                                  wait=False) for r in robot_ids]
+                for sim in sims:
+                    sim.wait_for(SIM_READY, STARTUP_TIMEOUT_S)
+            group.start("api", tendril_command("api", "--port", str(port), "--connect", endpoint), env=env_of["api"])
             group.start("learner", tendril_command("learner", "--connect", endpoint, "--runs-dir", str(data / "runs"),
-                                                   "--api-url", url), ready="tendril learner ready", env=env)
+                                                   "--api-url", url), ready="tendril learner ready",
+                        env=env_of["learner"])
             client = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=30)
             _wait_healthy(client, group)
         console.print(f"system up in {time.monotonic() - started:.1f} s: router {endpoint}, robots "
                       f"{', '.join(robot_ids)} (link {link_profile}), gateway {url}; logs in {data / 'logs'}")
+        if not insecure:
+            from .secure_plane import OPERATOR_ID
+
+            console.print(f"secure plane: mTLS and access control; as an operator: --zenoh-config "
+                          f"{plane.config('operator', OPERATOR_ID)}")
         run = _post(client, "/runs", {"scenario": "planar", "robots": robot_ids, "iterations": iterations,
                                       "seed": seed, "executions": executions})
         policy_id = _follow_run(client, run["id"], console, stop, group)
