@@ -69,7 +69,11 @@ RUN pip install --no-cache-dir --no-deps /tmp/tendril/wheels/tendril-*.whl \
 RUN useradd --uid 10001 --user-group --no-log-init --no-create-home --home-dir /var/lib/tendril \
       --shell /usr/sbin/nologin tendril \
  && mkdir -p /var/lib/tendril/registry /var/lib/tendril/runs \
- && chown -R tendril:tendril /var/lib/tendril
+ && chown -R tendril:tendril /var/lib/tendril \
+ # mount points of the certificate volumes (docker-compose.yml): a new named
+ # volume takes the owner of its mount point, so the certs service can write
+ && mkdir -p /pki/ca /pki/router /pki/robot /pki/learner /pki/gateway /pki/operator /pki/observer /certs \
+ && chown -R tendril:tendril /pki /certs
 USER tendril
 WORKDIR /var/lib/tendril
 

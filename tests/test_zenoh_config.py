@@ -102,3 +102,15 @@ def test_the_environment_names_the_file_too(tmp_path):
                             capture_output=True, text=True, env={"TENDRIL_ZENOH_CONFIG": str(path), "PATH": ""})
     assert result.returncode == 2
     assert "tcp/127.0.0.1:1" in result.stderr
+
+
+def test_relative_certificate_paths_are_taken_from_the_file_folder(tmp_path):
+    folder = tmp_path / "certs"
+    folder.mkdir()
+    path = folder / "zenoh.json5"
+    path.write_text('{transport: {link: {tls: {root_ca_certificate: "ca.crt", connect_certificate: "/abs/x.crt",'
+                    ' enable_mtls: true}}}}')
+    tls = config_document("client", config_file=path)["transport"]["link"]["tls"]
+    assert tls["root_ca_certificate"] == str(folder / "ca.crt")
+    assert tls["connect_certificate"] == "/abs/x.crt"
+    assert tls["enable_mtls"] is True

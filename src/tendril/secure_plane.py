@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .security.acl import access_control
-from .security.certs import CA_CERT, Identity, identities, init_ca, issue, tls_config, write_zenoh_config
+from .security.certs import (CA_CERT, Identity, identities, identity_files, init_ca, issue, tls_config,
+                             write_zenoh_config)
 from .zenoh_config import merge
 
 GATEWAY_ID = "gateway"
@@ -57,7 +58,7 @@ class SecurePlane:
                 {"connect": {"endpoints": [self.endpoint]}}))
 
     def identity(self, role: str, name: str) -> Identity:
-        return Identity(role, name, self.folder / f"{role}-{name}.crt", self.folder / f"{role}-{name}.key")
+        return identity_files(self.folder, role, name)
 
     def config(self, role: str, name: str) -> Path:
         """The Zenoh config file of that identity (``--zenoh-config`` / TENDRIL_ZENOH_CONFIG)."""

@@ -13,6 +13,9 @@ A session's configuration is made of three layers, later ones winning:
    ``TENDRIL_ROUTER_ENDPOINT``), which replace the file's.
 
 The mode is always the process's own: a file cannot make a robot a router.
+Relative paths of certificate and key files in the file's ``transport/link/tls``
+are taken from the file's own folder, so a folder of certificates with its
+config works wherever it is mounted.
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ CONFIG_ENV = "TENDRIL_ZENOH_CONFIG"
 ENDPOINT_PATTERN = re.compile(r"^[a-z][a-z0-9-]*/\S+$")
 HOST_PORT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
 SECURE_PROTOCOLS = ("tls", "quic")
+TLS_FILE_KEYS = ("root_ca_certificate", "listen_certificate", "listen_private_key", "connect_certificate",
+                 "connect_private_key")
 
 
 def check_endpoint(endpoint: str) -> str:
@@ -93,6 +98,17 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return merged
 
 
+def with_files_beside(document: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """``document`` with relative TLS file paths made relative to ``folder`` (the config file's)."""
+    tls = document.get("transport", {}).get("link", {}).get("tls") if isinstance(document.get("transport"), dict) \
+        else None
+    if not isinstance(tls, dict):
+        return document
+    resolved = {key: str(folder.absolute() / value) if key in TLS_FILE_KEYS and isinstance(value, str)
+                and not Path(value).is_absolute() else value for key, value in tls.items()}
+    return merge(document, {"transport": {"link": {"tls": resolved}}})
+
+
 def config_document(
     mode: str = "client",
     *,
@@ -106,7 +122,7 @@ def config_document(
         raise InputError(f"zenoh mode {mode!r} is not one of {', '.join(MODES)}")
     document: dict[str, Any] = {"scouting": {"multicast": {"enabled": False}}}
     if config_file is not None:
-        document = merge(document, read_config_file(config_file))
+        document = merge(document, with_files_beside(read_config_file(config_file), Path(config_file).parent))
     document["mode"] = mode
     role_key = "listen" if mode == "router" else "connect"
     for key, explicit in (("connect", connect), ("listen", listen)):

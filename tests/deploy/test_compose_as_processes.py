@@ -16,25 +16,29 @@ import time
 
 import httpx
 import pytest
-from compose_model import LocalMapping, command_argv, healthcheck_argv, load_compose, local_argv
+from compose_model import DEPLOY, LocalMapping, command_argv, healthcheck_argv, load_compose, local_argv
 
 from tendril.processes import ProcessGroup, free_port, tendril_command
 from tendril.settings import hostname_robot_id
 
 TOKEN = "compose-test-token"
+PKI_FOLDERS = {"pki-ca": "ca", "pki-router": "router", "pki-robot": "robot", "pki-learner": "learner",
+               "pki-gateway": "gateway", "pki-operator": "operator", "pki-observer": "observer"}
 
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
     root = tmp_path_factory.mktemp("compose")
     compose = load_compose({"TENDRIL_API_TOKEN": TOKEN})
+    # the certificate volumes lie under one folder exactly as the certs service mounts them (/pki/<folder>)
     mapping = LocalMapping(
         ports={"router": (7447, free_port()), "api": (8000, free_port())},
-        volume_dirs={name: root / name for name in compose["volumes"]},
+        volume_dirs={name: root / "pki" / PKI_FOLDERS[name] if name in PKI_FOLDERS else root / name
+                     for name in compose["volumes"]},
         compose=compose,
     )
     for folder in mapping.volume_dirs.values():
-        folder.mkdir()
+        folder.mkdir(parents=True)
     with pytest.MonkeyPatch.context() as patch:
         # a container gets only the variables compose lists: none of this shell's TENDRIL_*
         for key in [k for k in os.environ if k.startswith("TENDRIL_")]:
@@ -65,9 +69,23 @@ def start(group, compose, mapping, service_name, ready):
 
 def test_the_services_come_up_healthy_and_train_a_policy_posted_to_the_gateway(system):
     compose, mapping, group = system
+    pki = mapping.volume_dirs["pki-ca"].parent
+    # certs: the compose command, its /pki and its bind-mounted base config moved here; it runs to its end
+    certs = command_argv(compose["services"]["certs"])
+    certs = [str(pki) if arg == "/pki" else str(DEPLOY / "zenoh-router.json5") if arg.startswith("/etc/") else arg
+             for arg in certs]
+    done = subprocess.run(local_argv(certs), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (mapping.volume_dirs["pki-ca"] / "ca.key").stat().st_mode & 0o777 == 0o600
+    assert not any(mapping.volume_dirs["pki-robot"].glob("ca.key")), "a robot's folder holds the CA's key"
+
+    # the router: `tendril router` standing in for zenohd, on the config the certs service wrote
     router_port = mapping.ports["router"][1]
-    group.start("router", tendril_command("router", "--listen", f"tcp/127.0.0.1:{router_port}"),
+    group.start("router", tendril_command("router", "--listen", f"tls/127.0.0.1:{router_port}", "--zenoh-config",
+                                          str(mapping.volume_dirs["pki-router"] / "zenoh.json5")),
                 ready="tendril router ready", timeout_s=30)
+    router_lines = "\n".join(group.children[-1].lines)
+    assert "anyone who reaches it" not in router_lines, "the router runs without TLS or access control"
 
     # robot_sim: unhealthy until its robot answers, then named after this host
     assert_health(compose, mapping, "robot_sim", healthy=False)

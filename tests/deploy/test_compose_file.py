@@ -31,6 +31,8 @@ from compose_model import (
 TOKEN_ENV = {"TENDRIL_API_TOKEN": "a-test-token"}
 # Go's time.ParseDuration, which compose uses for healthcheck times
 GO_DURATION = re.compile(r"^(\d+(\.\d+)?(ns|us|µs|ms|s|m|h))+$")
+ONE_SHOT = {"certs"}  # runs to completion; the others wait for it with service_completed_successfully
+PKI_OF = {"router": "pki-router", "robot_sim": "pki-robot", "learner": "pki-learner", "api": "pki-gateway"}
 
 
 @pytest.fixture(scope="module")
@@ -62,9 +64,9 @@ def test_the_schema_check_is_not_vacuous(compose, compose_schema):
     assert len(list(validator.iter_errors(broken))) >= 3
 
 
-def test_services_are_the_four_of_the_deployment(compose):
-    assert set(compose["services"]) == {"router", *TENDRIL_SERVICES}
-    for name in TENDRIL_SERVICES:
+def test_services_are_the_four_of_the_deployment_and_its_certificates(compose):
+    assert set(compose["services"]) == {"router", "certs", *TENDRIL_SERVICES}
+    for name in (*TENDRIL_SERVICES, "certs"):
         service = compose["services"][name]
         build = service["build"]
         # one Dockerfile in deploy/, built with the repository root as context
@@ -72,9 +74,11 @@ def test_services_are_the_four_of_the_deployment(compose):
         assert (REPO / build["dockerfile"]).resolve() == DEPLOY / "Dockerfile"
         assert service["image"] == compose["services"]["robot_sim"]["image"], "one image for all three"
         assert command_argv(service)[0] == "tendril"
-    for service in compose["services"].values():
+    for name, service in compose["services"].items():
         # a PID 1 that forwards SIGTERM, so that `docker stop` stops and does not kill
-        assert service["init"] is True and service["restart"] == "unless-stopped"
+        assert service["init"] is True
+        # certs runs once and ends; the others serve and come back
+        assert service["restart"] == ("no" if name in ONE_SHOT else "unless-stopped"), name
 
 
 def test_the_router_is_the_official_zenoh_image_at_the_version_the_services_use(compose):
@@ -94,10 +98,15 @@ def test_depends_on_waits_for_health_that_is_checked(compose):
     # everything that talks Zenoh waits for a router that answers
     for name in TENDRIL_SERVICES:
         assert services[name]["depends_on"]["router"]["condition"] == "service_healthy"
+    # and the router for its certificates
+    assert services["router"]["depends_on"]["certs"]["condition"] == "service_completed_successfully"
 
 
 def test_every_service_has_a_healthcheck_with_valid_times(compose):
     for name, service in compose["services"].items():
+        if name in ONE_SHOT:
+            assert "healthcheck" not in service
+            continue
         check = service["healthcheck"]
         assert check["test"][0] in ("CMD", "CMD-SHELL"), name
         for key in ("interval", "timeout", "start_period"):
@@ -117,11 +126,23 @@ def test_named_volumes_are_declared_and_bind_mounts_exist(compose):
                 used.add(source)
             else:
                 assert (DEPLOY / source).is_file(), f"{name} binds {source}, which is not in deploy/"
-    assert used == declared == {"registry", "runs"}
+    assert used == declared == {"registry", "runs", "pki-ca", *PKI_OF.values(), "pki-operator", "pki-observer"}
     # the registry's database and the learner's checkpoints live on those volumes
     api, learner = (compose["services"][n] for n in ("api", "learner"))
     assert environment(api)["TENDRIL_DB"].startswith(_volume_target(api, "registry") + "/")
     assert environment(learner)["TENDRIL_RUNS_DIR"] == _volume_target(learner, "runs")
+
+
+def test_every_service_mounts_only_its_own_key_and_only_certs_sees_the_ca(compose):
+    services = compose["services"]
+    for name, service in services.items():
+        pki = {source for kind, source, _ in volume_mounts(service) if source.startswith("pki-")}
+        if name == "certs":
+            assert pki == {"pki-ca", *PKI_OF.values(), "pki-operator", "pki-observer"}
+        else:
+            assert pki == {PKI_OF[name]}, name
+            mount = next(m for m in service["volumes"] if isinstance(m, str) and m.startswith(PKI_OF[name] + ":"))
+            assert mount.endswith(":ro"), f"{name} may change its certificates"
 
 
 def test_robot_sim_scales_without_collisions(compose):
@@ -135,7 +156,10 @@ def test_every_tendril_service_reaches_the_router_by_an_explicit_endpoint(compos
     # multicast scouting is off in every Tendril process (zenoh_config.py) and in
     # the router (zenoh-router.json5): an endpoint is the only way to meet
     for name in TENDRIL_SERVICES:
-        assert environment(compose["services"][name])["TENDRIL_ROUTER_ENDPOINT"] == "tcp/router:7447", name
+        env = environment(compose["services"][name])
+        assert env["TENDRIL_ROUTER_ENDPOINT"] == "tls/router:7447", name
+        # with its own certificate folder's config, mounted where the variable says
+        assert env["TENDRIL_ZENOH_CONFIG"] == _volume_target(compose["services"][name], PKI_OF[name]) + "/zenoh.json5"
 
 
 def test_published_ports_default_to_the_api_and_a_loopback_router(compose):

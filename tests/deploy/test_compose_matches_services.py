@@ -113,24 +113,41 @@ def test_ports_and_host_names_agree_between_services(compose):
     for name in TENDRIL_SERVICES:
         protocol, address = environment(services[name])["TENDRIL_ROUTER_ENDPOINT"].split("/", 1)
         host, port = address.rsplit(":", 1)
-        assert (protocol, host, int(port)) == ("tcp", "router", router_port), name
+        assert (protocol, host, int(port)) == ("tls", "router", router_port), name
 
 
-def test_the_router_gets_its_config_file_mounted_and_uses_real_zenohd_options(compose):
-    router = compose["services"]["router"]
+def test_the_router_gets_its_config_from_its_certificates_and_uses_real_zenohd_options(compose):
+    router, certs = compose["services"]["router"], compose["services"]["certs"]
     argv = command_argv(router)
     assert {arg for arg in argv if arg.startswith("-")} <= ZENOHD_OPTIONS
-    config_path = argv[argv.index("-c") + 1]
+    config_path = Path(argv[argv.index("-c") + 1])
     mounts = {target: (kind, source) for kind, source, target in volume_mounts(router)}
-    assert mounts[config_path] == ("bind", "./zenoh-router.json5")
-    assert next(v for v in router["volumes"] if v["target"] == config_path)["read_only"] is True
+    assert mounts[str(config_path.parent)] == ("volume", "pki-router")
+    # zenohd resolves the config's relative certificate paths from its working directory
+    assert router["working_dir"] == str(config_path.parent)
+    # the certs service writes that volume, from deploy/zenoh-router.json5 as the base
+    certs_argv = command_argv(certs)
+    base = certs_argv[certs_argv.index("--base") + 1]
+    certs_mounts = {target: (kind, source) for kind, source, target in volume_mounts(certs)}
+    assert certs_mounts[base] == ("bind", "./zenoh-router.json5")
+    out = certs_argv[certs_argv.index("--out") + 1]
+    assert certs_mounts[f"{out}/router"] == ("volume", "pki-router")
+
+
+def test_the_certs_command_is_a_real_entry_point(compose):
+    argv = command_argv(compose["services"]["certs"])
+    done = subprocess.run(local_argv([*argv[:3], "--help"]), capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "COLUMNS": "200"})
+    assert done.returncode == 0, done.stderr
+    for option in (arg for arg in argv[3:] if arg.startswith("--")):
+        assert option in done.stdout, f"`{' '.join(argv[:3])}` has no option {option}"
 
 
 def test_the_router_config_is_zenoh_config_with_multicast_off():
     config = zenoh.Config.from_file(str(ROUTER_CONFIG))  # zenoh's own parser and schema: refuses unknown keys
     assert json.loads(config.get_json("mode")) == "router"
     assert json.loads(config.get_json("scouting/multicast/enabled")) is False
-    assert json.loads(config.get_json("listen/endpoints")) == ["tcp/[::]:7447"]
+    assert json.loads(config.get_json("listen/endpoints")) == ["tls/[::]:7447"]
     assert json.loads(config.get_json("adminspace/permissions")) == {"read": True, "write": False}
     with pytest.raises(zenoh.ZError):
         zenoh.Config.from_json5(ROUTER_CONFIG.read_text().replace("scouting:", "scoutin:"))
@@ -148,20 +165,27 @@ def test_the_router_healthcheck_asks_the_rest_plugin_the_config_starts(compose):
     assert url.path == "/@/local/router"
 
 
-def test_a_router_opened_from_the_config_file_serves_clients_and_its_admin_space():
-    # zenohd reads this file; the Python router opens the same config (only the
-    # listen port moved to loopback), and a client meets it through the endpoint
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    config = zenoh.Config.from_file(str(ROUTER_CONFIG))
-    config.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    router = zenoh.open(config)
-    client = open_session("client", connect=[endpoint], connect_timeout_s=5)
+def test_a_router_opened_from_its_certificates_serves_clients_with_them_and_no_one_else(tmp_path):
+    # zenohd reads the router's bundle, made by the certs service from
+    # zenoh-router.json5; the Python router opens the same file (only the listen
+    # port moved to loopback), and clients meet it with their own bundles
+    from tendril.security.bundle import deployment
+    from tendril.zenoh_config import zenoh_config
+
+    configs = deployment(tmp_path / "pki", base=ROUTER_CONFIG)
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    router = zenoh.open(zenoh_config("router", listen=[endpoint], config_file=configs["router"]))
+    gateway = open_session("client", connect=[endpoint], config_file=configs["gateway"], connect_timeout_s=5)
     try:
-        replies = list(client.get(f"@/{router.zid()}/router", timeout=5))
-        assert replies and replies[0].ok is not None
-        assert json.loads(replies[0].ok.payload.to_bytes())["zid"] == str(router.zid())
+        assert json.loads(zenoh_config("router", config_file=configs["router"]).get_json(
+            "access_control/default_permission")) == "deny"
+        with pytest.raises(InputError, match="cannot connect"):
+            open_session("client", connect=[endpoint.replace("tls/", "tcp/")], connect_timeout_s=2)
+        with pytest.raises(InputError, match="cannot connect"):  # the certificate of another deployment
+            open_session("client", connect=[endpoint], connect_timeout_s=2,
+                         config_file=deployment(tmp_path / "other")["gateway"])
     finally:
-        client.close()
+        gateway.close()
         router.close()
 
 

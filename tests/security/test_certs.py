@@ -107,7 +107,7 @@ def test_a_certificate_of_another_ca_does_not_verify(pki, tmp_path_factory):
 @pytest.mark.parametrize("role, name, sans, message", [
     ("admin", "x", (), "role 'admin' is not one of router, robot"),
     ("robot", "tendril/2", (), "identity name 'tendril/2' is not allowed"),
-    ("robot", "*", (), "identity name '\\*' is not allowed"),
+    ("learner", "*", (), "identity name '\\*' is not allowed"),  # only robots have a fleet (robot:*)
     ("robot", "", (), "identity name '' is not allowed"),
     ("robot", "a" * 65, (), "is not allowed"),
     ("robot", "tendril-1", ("*.example.com",), "neither an IP address nor a DNS name"),

@@ -51,6 +51,7 @@ LEAF_DAYS = 730
 DNS_LABEL = r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
 DNS_NAME = re.compile(rf"^(?=.{{1,253}}$){DNS_LABEL}(\.{DNS_LABEL})*$")
 DEFAULT_SANS = ("localhost", "127.0.0.1")
+FLEET = "*"  # robot:* serves any robot id (see common_name)
 
 
 @dataclass(frozen=True)
@@ -68,15 +69,34 @@ class Identity:
 
 
 def common_name(role: str, name: str) -> str:
-    """``ROLE:NAME`` after checking both; the subject common name of that identity."""
+    """``ROLE:NAME`` after checking both; the subject common name of that identity.
+
+    ``robot:*`` is a fleet certificate: it may serve any robot id, for robots
+    whose ids are not known when certificates are issued (containers named
+    after their host, ``--scale``). A certificate per robot id is stronger:
+    with a fleet certificate one robot can pose as another.
+    """
     if role not in ROLES:
         raise InputError(f"role {role!r} is not one of {', '.join(ROLES)}")
+    if role == "robot" and name == FLEET:
+        return f"{role}:{name}"
     try:
         check_robot_id(name)
     except InputError:
         raise InputError(f"identity name {name!r} is not allowed: use 1 to 64 letters, digits, '_', '.' or '-',"
                          " starting with a letter or digit") from None
     return f"{role}:{name}"
+
+
+def file_stem(role: str, name: str) -> str:
+    """``ROLE-NAME``, the stem of an identity's .crt and .key (``robot-fleet`` for ``robot:*``)."""
+    return f"{role}-{'fleet' if name == FLEET else name}"
+
+
+def identity_files(directory: Path, role: str, name: str) -> Identity:
+    """The Identity of ``ROLE:NAME`` with its files in ``directory`` (which need not exist yet)."""
+    stem = file_stem(role, name)
+    return Identity(role, name, directory / f"{stem}.crt", directory / f"{stem}.key")
 
 
 def parse_common_name(text: str) -> tuple[str, str]:
@@ -220,7 +240,7 @@ def issue(directory: Path | str, role: str, name: str, sans: Iterable[str] = (),
     if elsewhere and (out / CA_CERT).exists() and (out / CA_CERT).read_bytes() != ca_pem:
         # replacing it would orphan what was issued there before, and a ca.key beside it
         raise InputError(f"{out / CA_CERT} is another CA's than {ca_path / CA_CERT}; issue into another directory")
-    identity = Identity(role, name, out / f"{role}-{name}.crt", out / f"{role}-{name}.key")
+    identity = identity_files(out, role, name)
     if not force and (identity.cert.exists() or identity.key.exists()):
         raise InputError(f"{cn} is already issued in {out}; pass --force to replace it")
     now = _now()
@@ -287,7 +307,7 @@ def identities(directory: Path | str) -> list[Identity]:
     found = []
     for entry in _read_index(out):
         role, name = parse_common_name(str(entry.get("common_name")))
-        found.append(Identity(role, name, out / f"{role}-{name}.crt", out / f"{role}-{name}.key"))
+        found.append(identity_files(out, role, name))
     return found
 
 
@@ -330,8 +350,8 @@ def tls_config(directory: Path | str, identity: Identity | str, *, listen: bool)
     side = "listen" if listen else "connect"
     return {"transport": {"link": {"tls": {
         "root_ca_certificate": str(base / CA_CERT),
-        f"{side}_certificate": str(base / f"{role}-{name}.crt"),
-        f"{side}_private_key": str(base / f"{role}-{name}.key"),
+        f"{side}_certificate": str(base / f"{file_stem(role, name)}.crt"),
+        f"{side}_private_key": str(base / f"{file_stem(role, name)}.key"),
         "enable_mtls": True,
         "verify_name_on_connect": True,
     }}}}

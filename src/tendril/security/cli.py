@@ -105,3 +105,36 @@ def config(
         config = merge(config, access_control(issued.values()))
     write_zenoh_config(out, config)
     print(f"zenoh config written: {out} ({identity}{', with access control' if with_acl else ''})")
+
+
+@certs_app.command("bundle")
+def bundle_command(
+    directory: Annotated[Path, typer.Option("--dir", help="directory of the CA and the issued identities")],
+    identity: Annotated[str, typer.Option("--identity", help="ROLE:NAME, issued here first if it is not yet")],
+    out: Annotated[Path, typer.Option("--out", help="folder for ca.crt, the certificate, the key and zenoh.json5")],
+    san: Annotated[list[str] | None, typer.Option("--san", help="extra DNS name or IP when issuing")] = None,
+    with_acl: Annotated[bool, typer.Option("--acl", help="add the access control (router only)")] = False,
+    base: Annotated[Path | None, typer.Option("--base", help="Zenoh file merged under the result")] = None,
+) -> None:
+    """Write one identity's self-contained folder: mount it anywhere, point --zenoh-config at its zenoh.json5."""
+    from .bundle import bundle
+
+    print(f"bundle written: {bundle(directory, identity, out, sans=san or (), acl=with_acl, base=base)}")
+
+
+@certs_app.command("deployment")
+def deployment_command(
+    out: Annotated[Path, typer.Option("--out", help="folder for ca/ and one bundle folder per identity")],
+    router_san: Annotated[list[str] | None, typer.Option(
+        "--router-san", help="DNS name or IP clients reach the router by (repeatable); default router")] = None,
+    learner: Annotated[list[str] | None, typer.Option("--learner", help="learner id (repeatable); default learner-1")] = None,
+    robot: Annotated[list[str] | None, typer.Option(
+        "--robot", help="robot id (repeatable); default '*', one fleet certificate for robots named at run time")] = None,
+    base: Annotated[Path | None, typer.Option("--base", help="the router's own Zenoh file, merged under its bundle")] = None,
+) -> None:
+    """Make (once) a CA and the bundles of a whole deployment: router, robots, learners, gateway, operator, observer."""
+    from .bundle import deployment
+
+    written = deployment(out, router_sans=router_san or ("router",), learners=learner or ("learner-1",),
+                         robots=robot or ("*",), base=base)
+    print(f"deployment certificates in {out}: {', '.join(sorted(written))}")
