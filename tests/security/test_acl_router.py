@@ -238,7 +238,12 @@ def test_an_observer_watches_but_cannot_command_or_change_a_link(sessions, decla
     robot, observer, learner = sessions("robot:tendril-1"), sessions("observer:o1"), sessions("learner:l1")
     everywhere = subscribe(observer, declare, "tendril/*/camera")  # the router names it so to the publisher
     deliver(everywhere, publisher(robot, declare, "tendril/tendril-1/camera"))
+    # nor can it read a learner's commands, and with them the run id that owns the robot
+    sniffer = subscribe(sessions("observer:o1", "sniffer"), declare, "tendril/tendril-1/cmd")
     commands = subscribe(robot, declare, "tendril/tendril-1/cmd", "tendril/tendril-1/link")
+    deliver(commands, publisher(learner, declare, "tendril/tendril-1/cmd"))
+    time.sleep(QUIET_S)
+    assert sniffer.payloads() == [], "the observer read a learner's commands"
     assert_denied([commands], [lambda p: observer.put("tendril/tendril-1/cmd", p),
                                lambda p: observer.put("tendril/tendril-1/link", p)],
                   marker_put=publisher(learner, declare, "tendril/tendril-1/cmd"))
@@ -309,8 +314,12 @@ def test_a_learner_commands_robots_but_never_touches_a_link(sessions, declare):
 
 def test_only_the_gateway_hands_out_and_cancels_runs(sessions, declare):
     learner, gateway, observer = sessions("learner:l1"), sessions("gateway:gw"), sessions("observer:o1")
+    # impostors serving the jobs key would receive each job (and its warm-start theta) and acknowledge it
+    impostors = [serve(sessions(who, "impostor"), declare, "tendril/learner/jobs", b'{"accepted": "fake"}')
+                 for who in ("observer:o1", "robot:tendril-1", "gateway:gw")]
     jobs = serve(learner, declare, "tendril/learner/jobs", b'{"accepted": "r1"}')
     assert answer(gateway, "tendril/learner/jobs", b'{"run_id": "r1"}') == [b'{"accepted": "r1"}']
+    assert impostors == [[], [], []], "a non-learner was handed a job"
     asked = len(jobs)
     assert replies(observer, "tendril/learner/jobs", b'{"run_id": "r2"}') == []
     assert replies(sessions("learner:l2"), "tendril/learner/jobs", b'{"run_id": "r3"}') == []
