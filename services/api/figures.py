@@ -130,13 +130,14 @@ def state_graph(policy: PolicyFile) -> str:
     radius = layout.cell * 0.3
     small = lattice.n_states <= SMALL_LATTICE
     arrows, nodes = [], []
+    action_names = lattice.action_names  # built on each access: once here, not per arrow
     for s in range(lattice.n_states):
         for a in range(lattice.n_actions):
             t = int(lattice.neighbours[s, a])
             p = float(percent[a, s])
             if t == OFF_LATTICE or t == s or (not small and p < 0.02):
                 continue  # large lattices: only the moves that matter, or the figure is a hairball
-            label = f"{lattice.state_names[s]} → {lattice.state_names[t]} ({lattice.action_names[a]}): {100 * p:.1f}%"
+            label = f"{lattice.state_name(s)} → {lattice.state_name(t)} ({action_names[a]}): {100 * p:.1f}%"
             arrows.append(move_arrow(layout.positions[s], layout.positions[t], p, radius, layout.cell, label, small))
     stay = percent[lattice.stay_actions].sum(axis=0)
     for s, name in enumerate(lattice.state_names):
@@ -163,16 +164,18 @@ def theta_plot(policy: PolicyFile, width: float = 900.0, height: float = 330.0) 
     if len(history) == 0:
         return '<p class="empty">The learner kept no theta history for this policy.</p>'
     stride = max(1, math.ceil(len(history) / MAX_PLOT_POINTS))
-    iterations = np.append(np.arange(0, len(history), stride), len(history) - 1)
+    plotted = np.append(np.arange(0, len(history), stride), len(history) - 1)
+    at = np.asarray(policy.theta_iterations(), dtype=float)  # a long run's history is downsampled
+    last = max(float(at[-1]), 1.0)
     left, right, top, bottom = 64.0, 170.0, 16.0, 44.0
     lo, hi = float(history.min()), float(history.max())
     pad = 0.06 * (hi - lo or 1.0)
     y_ticks = nice_ticks(lo - pad, hi + pad)
     y0, y1 = min(y_ticks[0], lo - pad), max(y_ticks[-1], hi + pad)
-    x_ticks = nice_ticks(0, max(len(history) - 1, 1))
+    x_ticks = nice_ticks(0, last)
 
-    def px(i: float) -> float:
-        return left + (width - left - right) * i / max(len(history) - 1, 1)
+    def px(iteration: float) -> float:
+        return left + (width - left - right) * iteration / last
 
     def py(v: float) -> float:
         return top + (height - top - bottom) * (y1 - v) / (y1 - y0)
@@ -189,7 +192,7 @@ def theta_plot(policy: PolicyFile, width: float = 900.0, height: float = 330.0) 
                  f'<text class="axis-label" x="{(left + width - right) / 2:.0f}" y="{height - 6}" '
                  f'text-anchor="middle">iteration</text>')
     for k, (col, label) in enumerate(zip(THETA_COLOURS, THETA_LABELS)):
-        points = " ".join(f"{px(i):.1f},{py(history[i, k]):.1f}" for i in iterations)
+        points = " ".join(f"{px(at[i]):.1f},{py(history[i, k]):.1f}" for i in plotted)
         parts.append(f'<polyline class="theta-line" data-component="{k}" points="{points}" stroke="{col}"/>')
         ly = top + 14 + 22 * k
         parts.append(f'<line x1="{width - right + 14}" x2="{width - right + 38}" y1="{ly}" y2="{ly}" '

@@ -69,7 +69,9 @@ class PolicyList(ApiModel):
 class ThetaHistory(ApiModel):
     components: list[str] = Field(description="what each theta coefficient weighs")
     theta: tuple[float, float, float]
-    theta_history: list[tuple[float, float, float]] = Field(description="mean theta at iteration 0, 1, ...")
+    theta_history: list[tuple[float, float, float]] = Field(
+        description="mean theta over the run's executions, at most 2000 points (downsampled, first and last kept)")
+    iterations: list[int] = Field(description="the iteration of each point of theta_history")
 
 
 class TagsRequest(ApiModel):

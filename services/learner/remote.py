@@ -139,7 +139,7 @@ class RemoteExecution:
         self.history = [self.agent.theta.tolist()]
 
     def _features(self, reply: StepReply) -> tuple[float, float]:
-        name = self.lattice.state_names[reply.meta.state]
+        name = self.lattice.state_name(reply.meta.state)
         if name not in self.images:
             self.images[name] = base64.b64encode(reply.png).decode()
         return png_features(reply.png, self.scenario.segmentation)

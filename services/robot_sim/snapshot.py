@@ -94,7 +94,7 @@ def save_mosaic(scenario: Scenario, images: list[np.ndarray], s_obj: list[float]
         ax.set_yticks([])
         sees_goal = s_obj[state] > 0
         ax.set_title(
-            f"{lattice.state_names[state]}  {s_obj[state]:.2f}",
+            f"{lattice.state_name(state)}  {s_obj[state]:.2f}",
             fontsize=7 if tile < 1.5 else 9,
             color="tab:orange" if sees_goal else "black",
             fontweight="bold" if sees_goal else "normal",

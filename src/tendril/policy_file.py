@@ -148,8 +148,9 @@ class PolicyFile(Frozen):
             raise ValueError(f"table.percent must be {a} rows (actions) x {n} columns (states)")
         if any(e.start_state >= n or e.final_state >= n for e in self.executions):
             raise ValueError(f"execution states must lie in 0..{n - 1}")
+        known = set(t.states)  # a set: a list scan per thumbnail is quadratic in a large lattice
         for name, image in self.thumbnails.items():
-            if name not in t.states:
+            if name not in known:
                 raise ValueError(f"thumbnails names state {name!r}, not one of the lattice's")
             if len(image) > MAX_THUMBNAIL_CHARS or not _is_png(image):
                 raise ValueError(f"thumbnail of {name} is not a base64 PNG of at most {MAX_THUMBNAIL_CHARS} characters")
@@ -167,14 +168,19 @@ class PolicyFile(Frozen):
 
     def theta_iterations(self) -> list[int]:
         """The iteration of each point of theta_history (it starts at iteration 0 and ends at the last)."""
-        points, runs = len(self.theta_history), self.provenance.iterations + 1
-        if points >= runs or points < 2:  # every iteration kept, or a file that counts otherwise
-            return list(range(points))
-        return history_indices(runs, points).tolist()
+        return history_iterations(len(self.theta_history), self.provenance.iterations)
 
     def probabilities(self) -> np.ndarray:
         """pi(a|s) of the stored theta and memory, (n_states, n_actions)."""
         return policy_table(self.scenario.lattice(), self.feature_memory(), np.asarray(self.theta))
+
+
+def history_iterations(points: int, iterations: int) -> list[int]:
+    """The iteration of each of ``points`` theta_history points of a run of ``iterations`` iterations."""
+    runs = iterations + 1
+    if points >= runs or points < 2:  # every iteration kept, or a file that counts otherwise
+        return list(range(points))
+    return history_indices(runs, points).tolist()
 
 
 def merged_memory(memories: list[FeatureMemory]) -> FeatureMemory:

@@ -237,6 +237,22 @@ def test_a_long_theta_history_is_downsampled_to_the_bound(policy):
     assert np.array_equal(np.asarray(short.theta_history), history[:301]) and short.theta_iterations() == list(range(301))
 
 
+def test_a_downsampled_history_is_served_and_drawn_against_its_iterations(tmp_path, policy):
+    from tendril.api.figures import theta_plot
+
+    built = rebuilt(policy, np.random.default_rng(1).normal(size=(100_001, 3)))
+    assert built.provenance.iterations == 100_000
+    with local_client(tmp_path) as client:
+        stored = client.post("/policies", content=built.model_dump_json(),
+                             headers={**AUTH, "Content-Type": "application/json"}).json()
+        theta = client.get(f"/policies/{stored['id']}/theta").json()
+    assert len(theta["iterations"]) == len(theta["theta_history"]) == MAX_THETA_HISTORY
+    assert theta["iterations"][0] == 0 and theta["iterations"][-1] == 100_000
+    ticks = [float(t) for t in re.findall(r'class="tick" x="[^"]+" y="[^"]+" text-anchor="middle">([^<]+)<',
+                                         theta_plot(built))]
+    assert max(ticks) >= 90_000, ticks  # the x axis is iterations, not point numbers
+
+
 def test_a_file_with_too_long_a_theta_history_is_refused(tmp_path, policy):
     data = json.loads(policy.model_dump_json())
     data["theta_history"] = [[0.0, 0.0, 0.0]] * (MAX_THETA_HISTORY + 1)

@@ -9,7 +9,7 @@ from urllib.parse import quote
 import anyio
 from fastapi import APIRouter, Depends, Path, Query, Request, Response, status
 
-from tendril.policy_file import ActionTable, PolicyFile
+from tendril.policy_file import ActionTable, PolicyFile, history_iterations
 
 from ..auth import require_read, require_write
 from ..deps import policy_labels, registry, stored_policy
@@ -105,7 +105,9 @@ async def policy_table(policy_id: IdPath, reg: Annotated[Registry, Depends(regis
 async def policy_theta(policy_id: IdPath, reg: Annotated[Registry, Depends(registry)]) -> Response:
     """The final theta and the mean theta against iteration (empty when the learner kept none)."""
     body = json.loads((await stored_policy(reg.policies, policy_id)).body)
-    theta = {"components": THETA_COMPONENTS, "theta": body["theta"], "theta_history": body["theta_history"]}
+    iterations = history_iterations(len(body["theta_history"]), body["provenance"]["iterations"])
+    theta = {"components": THETA_COMPONENTS, "theta": body["theta"], "theta_history": body["theta_history"],
+             "iterations": iterations}
     return Response(json.dumps(theta), media_type="application/json")
 
 

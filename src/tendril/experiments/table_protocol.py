@@ -95,7 +95,7 @@ def table_one_structure(lattice: Lattice, percent: np.ndarray) -> dict:
             if state != goal:
                 into.append(float(percent[action, state]))
     return {
-        "stay_states": [lattice.state_names[s] for s in np.flatnonzero(stays > 0)],
+        "stay_states": [lattice.state_name(int(s)) for s in np.flatnonzero(stays > 0)],
         "stay_only_where_goal_seen": set(np.flatnonzero(stays > 0)) <= set(GOAL_STATES),
         "max_off_lattice_percent": float(percent[(lattice.neighbours == -1).T].max()),
         "min_into_goal_percent": min(into),
