@@ -1,6 +1,7 @@
 """One Zenoh configuration for every process: defaults, then the --zenoh-config file, then explicit endpoints."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -59,6 +60,7 @@ def test_explicit_endpoints_win_over_the_file_and_the_mode_is_the_process_own(tm
     ("[1, 2]", "top level must be an object"),
     ('{"no_such_section": 1}', "zenoh refuses it"),
     ('{"connect": 5}', "'connect' must be an object"),
+    ('{transport: {link: "x"}}', "zenoh refuses it"),
 ])
 def test_a_bad_file_is_one_clear_error(tmp_path, text, message):
     with pytest.raises(InputError, match=message):
@@ -66,13 +68,17 @@ def test_a_bad_file_is_one_clear_error(tmp_path, text, message):
 
 
 def test_huge_special_and_missing_files_are_refused_before_parsing(tmp_path):
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    with pytest.raises(InputError, match="not a regular file"):  # at once: nobody writes to it
+        config_document("client", config_file=fifo)
     big = tmp_path / "big.json5"
     big.write_bytes(b" " * (MAX_CONFIG_BYTES + 1))
-    with pytest.raises(InputError, match="over the limit"):
+    with pytest.raises(InputError, match="at most"):
         config_document("client", config_file=big)
     with pytest.raises(InputError, match="not a regular file"):
         config_document("client", config_file="/dev/zero")
-    with pytest.raises(InputError, match="cannot read it"):
+    with pytest.raises(InputError, match="cannot read"):
         config_document("client", config_file=tmp_path / "missing.json5")
 
 
@@ -114,3 +120,13 @@ def test_relative_certificate_paths_are_taken_from_the_file_folder(tmp_path):
     assert tls["root_ca_certificate"] == str(folder / "ca.crt")
     assert tls["connect_certificate"] == "/abs/x.crt"
     assert tls["enable_mtls"] is True
+
+
+def test_a_certificate_never_travels_over_cleartext(tmp_path):
+    path = write(tmp_path, '{transport: {link: {tls: {connect_certificate: "me.crt", enable_mtls: true}}}}')
+    assert config_document("client", config_file=path)["connect"]["endpoints"] == ["tls/127.0.0.1:7447"]
+    with pytest.raises(InputError, match="would connect in clear"):
+        config_document("client", connect=["tcp/127.0.0.1:7447"], config_file=path)
+    router = write(tmp_path, '{transport: {link: {tls: {listen_certificate: "r.crt"}}}, listen: {endpoints: ["tcp/[::]:1"]}}')
+    with pytest.raises(InputError, match="would listen in clear"):
+        config_document("router", config_file=router)

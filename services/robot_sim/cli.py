@@ -45,7 +45,7 @@ def router(
     used = endpoints(config, "router")
     if not is_secured(config, "router"):
         Console(stderr=True).print(
-            "[bold yellow]warning:[/] this router has no TLS with client certificates and no access control: "
+            "[bold yellow]warning:[/] this router does not ask its clients for certificates (tls/ with mTLS): "
             "anyone who reaches it controls the robots and the runs (docs/security.md; `tendril certs`)",
             highlight=False, soft_wrap=True)
     try:

@@ -208,6 +208,8 @@ def discover_robots(session: zenoh.Session, timeout_s: float = 2.0) -> list[Robo
             info = RobotInfo.model_validate_json(reply.ok.payload.to_bytes())
         except ValidationError:
             continue  # not a robot of ours
+        if str(reply.ok.key_expr) != robot_keys(info.robot).info:
+            continue  # a robot answering for another: access control binds keys, not payloads
         found[info.robot] = info
     return [found[k] for k in sorted(found)]
 

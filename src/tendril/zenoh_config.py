@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import re
-import stat
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -62,25 +60,18 @@ def check_endpoint(endpoint: str) -> str:
 def read_config_file(path: Path | str) -> dict[str, Any]:
     """A Zenoh JSON5 configuration file as a dict; InputError for a missing, huge or malformed one.
 
-    The size is checked on the open file before a byte is parsed, and only
-    regular files are read, so ``/dev/zero`` or a FIFO fails at once.
+    Only a regular file of at most MAX_CONFIG_BYTES is read (``/dev/zero`` or a
+    FIFO fails at once), before a byte is parsed.
     """
     import json5
 
+    from .files import read_user_file
+
     path = Path(path)
+    text = read_user_file(path, "zenoh config", MAX_CONFIG_BYTES)
     try:
-        with open(path, "rb") as handle:
-            info = os.fstat(handle.fileno())
-            if not stat.S_ISREG(info.st_mode):
-                raise InputError(f"zenoh config {path}: not a regular file")
-            if info.st_size > MAX_CONFIG_BYTES:
-                raise InputError(f"zenoh config {path}: {info.st_size} bytes, over the limit of {MAX_CONFIG_BYTES}")
-            raw = handle.read(MAX_CONFIG_BYTES + 1)
-    except OSError as exc:
-        raise InputError(f"zenoh config {path}: cannot read it ({exc.strerror or exc})") from None
-    try:
-        document = json5.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
+        document = json5.loads(text)
+    except ValueError as exc:
         raise InputError(f"zenoh config {path}: not JSON5 ({exc})") from None
     if not isinstance(document, dict):
         raise InputError(f"zenoh config {path}: the top level must be an object, got {type(document).__name__}")
@@ -100,10 +91,11 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
 
 def with_files_beside(document: dict[str, Any], folder: Path) -> dict[str, Any]:
     """``document`` with relative TLS file paths made relative to ``folder`` (the config file's)."""
-    tls = document.get("transport", {}).get("link", {}).get("tls") if isinstance(document.get("transport"), dict) \
-        else None
+    tls = document
+    for key in ("transport", "link", "tls"):
+        tls = tls.get(key) if isinstance(tls, dict) else None
     if not isinstance(tls, dict):
-        return document
+        return document  # zenoh itself says what is wrong with a malformed section
     resolved = {key: str(folder.absolute() / value) if key in TLS_FILE_KEYS and isinstance(value, str)
                 and not Path(value).is_absolute() else value for key, value in tls.items()}
     return merge(document, {"transport": {"link": {"tls": resolved}}})
@@ -125,6 +117,7 @@ def config_document(
         document = merge(document, with_files_beside(read_config_file(config_file), Path(config_file).parent))
     document["mode"] = mode
     role_key = "listen" if mode == "router" else "connect"
+    certified = _names_certificate(document, role_key)
     for key, explicit in (("connect", connect), ("listen", listen)):
         section = document.setdefault(key, {})
         if not isinstance(section, dict):
@@ -132,10 +125,23 @@ def config_document(
         if explicit:
             section["endpoints"] = [check_endpoint(e) for e in explicit]
         elif key == role_key and not section.get("endpoints"):
-            section["endpoints"] = [DEFAULT_ENDPOINT]
+            # a file with this side's certificate means TLS: never fall back to cleartext
+            section["endpoints"] = [DEFAULT_ENDPOINT.replace("tcp/", "tls/") if certified else DEFAULT_ENDPOINT]
+    clear = [e for e in document[role_key].get("endpoints", []) if str(e).split("/", 1)[0] not in SECURE_PROTOCOLS]
+    if certified and clear:
+        raise InputError(f"the zenoh config names a TLS certificate, but {', '.join(clear)} is not tls/ or quic/: "
+                         f"it would {'listen' if mode == 'router' else 'connect'} in clear; use tls/HOST:PORT")
     if connect_timeout_s is not None:
         document["connect"]["timeout_ms"] = round(connect_timeout_s * 1000)
     return document
+
+
+def _names_certificate(document: dict[str, Any], side: str) -> bool:
+    """Whether the document's TLS block gives a certificate for this side (listen or connect)."""
+    tls = document
+    for key in ("transport", "link", "tls"):
+        tls = tls.get(key) if isinstance(tls, dict) else None
+    return isinstance(tls, dict) and bool(tls.get(f"{side}_certificate"))
 
 
 def zenoh_config(
@@ -177,11 +183,9 @@ def plane_endpoints(mode: str, connect: Sequence[str] = (), config_file: Path | 
 
 
 def is_secured(config: zenoh.Config, mode: str) -> bool:
-    """Whether every endpoint is TLS or QUIC with mutual authentication, or access control is on."""
+    """Whether every endpoint is TLS or QUIC with mutual authentication: only then is a peer known."""
     secure = all(e.split("/", 1)[0] in SECURE_PROTOCOLS for e in endpoints(config, mode))
-    mtls = json.loads(config.get_json("transport/link/tls")).get("enable_mtls") is True
-    acl = json.loads(config.get_json("access_control")).get("enabled") is True
-    return (secure and mtls) or acl
+    return secure and json.loads(config.get_json("transport/link/tls")).get("enable_mtls") is True
 
 
 def open_session(

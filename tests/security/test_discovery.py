@@ -1,0 +1,51 @@
+"""Robot discovery believes a robot's id only from the key it answered on, not from its payload.
+
+Access control binds what a robot may answer on (`tendril/<its id>/info`), not what its answer
+says; a robot that answers the discovery query as another must not replace or invent that robot.
+"""
+
+import time
+
+import pytest
+
+from tendril.files import load_scenario
+from tendril.processes import ProcessGroup, free_port, start_router
+from tendril.robot_client import discover_robots
+from tendril.wire import LinkSettings, LinkStats, RobotInfo, robot_keys
+from tendril.zenoh_config import open_session
+
+
+def info(robot: str, version: str) -> bytes:
+    scenario = load_scenario("planar")
+    stats = LinkStats(queued=0, queued_bytes=0, lost=0, dropped_full=0)
+    return RobotInfo(robot=robot, version=version, scenario=scenario, lattice=scenario.lattice().describe(),
+                     link=LinkSettings(), state=0, max_command_bytes=4096,
+                     link_stats={"inbound": stats, "outbound": stats}).to_json()
+
+
+@pytest.fixture()
+def session():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with ProcessGroup() as group:
+        start_router(group, endpoint)
+        session = open_session("client", connect=[endpoint], connect_timeout_s=5)
+        yield session
+        session.close()
+
+
+def serve(session, robot, payload):
+    key = robot_keys(robot).info
+    return session.declare_queryable(key, lambda query: query.reply(key, payload))
+
+
+def test_a_robot_answering_as_another_is_not_believed(session):
+    queryables = [serve(session, "victim", info("victim", "real")),
+                  serve(session, "liar", info("ghost", "forged"))]  # on its own key, as the ACL allows
+    try:
+        deadline = time.monotonic() + 10
+        while not (found := discover_robots(session, timeout_s=0.5)) and time.monotonic() < deadline:
+            pass  # until the router routes the query to the new queryables
+    finally:
+        for queryable in queryables:
+            queryable.undeclare()
+    assert [(i.robot, i.version) for i in found] == [("victim", "real")]
