@@ -3,11 +3,13 @@
 A run is handed over as a query on ``tendril/learner/jobs``: the learner's
 reply is the acknowledgement, so a run no learner takes fails at once with a
 message saying so, instead of waiting forever. The acknowledgement names the
-learner, which the RunStore records; reports arrive on
-``tendril/learner/runs/<run>/status`` and count only when they come from that
-learner (the ``learner`` field, which the router's access control makes
-trustworthy per role): another learner's, or anyone's forged ones, are ignored
-and logged once per run.
+learner, which the RunStore records; reports are read on each learner's own
+key, ``tendril/learner/<learner>/runs/<run>/status``, whose ``<learner>`` must
+be the status's ``learner`` field, and count only when that is the learner that
+acknowledged the run. The router's access control lets only learner L put on
+L's key, so neither another learner nor anyone else can finish, fail or cancel
+a run; such statuses are ignored and logged once per run. (Without access
+control, ``--insecure``, the key is only a claim.)
 """
 
 from __future__ import annotations
@@ -26,8 +28,8 @@ from tendril.wire import (
     TrainJob,
     parse_job_accepted,
     parse_run_status,
+    learner_status_key,
     run_cancel_key,
-    run_status_key,
 )
 from tendril.zenoh_config import open_session
 
@@ -54,7 +56,8 @@ class ZenohDispatcher:
         self._last_report: dict[str, float] = {}
         self._held: dict[str, dict[str, RunStatus]] = {}  # run -> learner -> its latest status, while submitting
         self._warned: dict[str, None] = {}  # what was logged already, oldest first
-        self._status = self.session.declare_subscriber(run_status_key("*"), self._on_status)
+        # the learner's own status key: the ACL lets only learner L put on tendril/learner/L/runs/*/status
+        self._status = self.session.declare_subscriber(learner_status_key("*", "*"), self._on_status)
 
     def submit(self, run: RunRequest, run_id: str) -> None:
         job = self._job(run, run_id)
@@ -111,8 +114,9 @@ class ZenohDispatcher:
         with self._lock:
             if status is None:
                 self._warn_once(key, "ignoring a run status on %s: %s", key, problem)
-            elif key != run_status_key(status.run_id):  # a status speaks of the run whose key it is put on
-                self._warn_once(key, "ignoring a status for run %s put on %s", status.run_id, key)
+            elif key != learner_status_key(status.learner, status.run_id):  # the key names who speaks, of what
+                self._warn_once(key, "ignoring a status of learner %s for run %s put on %s", status.learner,
+                                status.run_id, key)
             elif status.run_id in self._held:  # its acknowledgement is on the way: decided once it is handled
                 self._hold(status)
             else:

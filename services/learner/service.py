@@ -2,9 +2,12 @@
 
 A job arrives as a query on ``tendril/learner/jobs`` (the reply acknowledges
 it, so the sender knows a learner has it). Progress and the outcome are put on
-``tendril/learner/runs/<run>/status``; a put on ``.../cancel`` stops the run.
-The acknowledgement and every status name this learner, so the gateway takes a
-run's reports only from the learner that took it. A job names a built-in
+``tendril/learner/<learner>/runs/<run>/status`` (which access control lets
+only this learner put on: the gateway believes that one) and, for anyone
+watching, on ``tendril/learner/runs/<run>/status``; a put on
+``tendril/learner/runs/<run>/cancel`` stops the run. The acknowledgement and
+every status name this learner, so the gateway takes a run's reports only from
+the learner that took it. A job names a built-in
 scenario or carries a whole one: the learner never opens a path it is sent.
 The policy is written to the learner's runs folder and, when a gateway is
 configured, uploaded to it (retried; the gateway deduplicates by checksum).
@@ -34,6 +37,7 @@ from tendril.wire import (
     RunStatus,
     TrainJob,
     learner_alive_key,
+    learner_status_key,
     parse_train_job,
     run_cancel_key,
     run_status_key,
@@ -133,13 +137,15 @@ class LearnerService:
         thread.start()
 
     def _run(self, job: TrainJob) -> None:
-        publisher = self.session.declare_publisher(run_status_key(job.run_id))
+        publishers = [self.session.declare_publisher(key) for key in
+                      (learner_status_key(self.learner_id, job.run_id), run_status_key(job.run_id))]
         last = [0.0]
 
         def status(state: str, iteration: int, total: int, **extra) -> None:
             message = RunStatus(run_id=job.run_id, learner=self.learner_id, status=state, iteration=iteration,
-                                total=total, **extra)
-            publisher.put(message.to_json())
+                                total=total, **extra).to_json()
+            for publisher in publishers:  # the gateway's key, then the one for everyone watching
+                publisher.put(message)
 
         def progress(done: int, total: int) -> None:
             if time.monotonic() - last[0] >= STATUS_EVERY_S or done == total:
@@ -176,7 +182,8 @@ class LearnerService:
             log.error("run %s failed: %s", job.run_id, exc)
             status("failed", 0, total, error=str(exc)[:MAX_STATUS_ERROR_CHARS])
         finally:
-            publisher.undeclare()
+            for publisher in publishers:
+                publisher.undeclare()
             with self._lock:
                 self._runs.pop(job.run_id, None)
             if not keep_job:

@@ -268,8 +268,15 @@ def learner_alive_key(learner_id: str) -> str:
 
 
 def run_status_key(run_id: str) -> str:
-    """Where a learner puts the RunStatus of a run ("*" for all runs)."""
+    """Where a learner puts the RunStatus of a run for anyone watching ("*" for all runs)."""
     return f"{KEY_ROOT}/learner/runs/{run_id}/status"
+
+
+def learner_status_key(learner_id: str, run_id: str) -> str:
+    """The same RunStatus under the learner's own id ("*" for all): the one the gateway believes,
+    since access control lets only that learner put there."""
+    learner = learner_id if learner_id == "*" else check_robot_id(learner_id)
+    return f"{KEY_ROOT}/learner/{learner}/runs/{run_id}/status"
 
 
 def run_cancel_key(run_id: str) -> str:

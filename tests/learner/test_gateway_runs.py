@@ -10,7 +10,7 @@ from tendril.api.schemas import RunRequest
 from tendril.api.storage import open_registry
 from tendril.api.zenoh_dispatch import ZenohDispatcher
 from tendril.processes import ProcessGroup, free_port, tendril_command
-from tendril.wire import LEARNER_JOBS_KEY, JobAccepted, RunStatus, parse_train_job, run_status_key
+from tendril.wire import LEARNER_JOBS_KEY, JobAccepted, RunStatus, learner_status_key, parse_train_job
 from tendril.zenoh_config import open_session
 
 TOKEN = "test-token"
@@ -103,7 +103,7 @@ def test_statuses_that_overtake_the_acknowledgement_still_count_and_only_the_lea
         job = parse_train_job(query.payload.to_bytes())
         for learner, state, error in (("quick-learner", "succeeded", None), ("forger", "failed", "forged")):
             status = RunStatus(run_id=job.run_id, learner=learner, status=state, iteration=10, total=10, error=error)
-            session.put(run_status_key(job.run_id), status.to_json())
+            session.put(learner_status_key(learner, job.run_id), status.to_json())
         query.reply(LEARNER_JOBS_KEY, JobAccepted(accepted=job.run_id, learner="quick-learner").to_json())
 
     jobs = session.declare_queryable(LEARNER_JOBS_KEY, fake_learner)

@@ -331,9 +331,17 @@ def test_only_the_gateway_hands_out_and_cancels_runs(sessions, declare):
                   marker_put=lambda p: gateway.put("tendril/learner/runs/r1/cancel", p))
 
 
+def test_a_learner_reports_only_under_its_own_id(sessions, declare):
+    learner, gateway = sessions("learner:l1"), sessions("gateway:gw")
+    believed = subscribe(gateway, declare, "tendril/learner/*/runs/*/status")  # the gateway's subscriber
+    assert_denied([believed], [lambda p: sessions("learner:l2").put("tendril/learner/l1/runs/r1/status", p),
+                               lambda p: sessions("observer:o1").put("tendril/learner/l1/runs/r1/status", p)],
+                  marker_put=publisher(learner, declare, "tendril/learner/l1/runs/r1/status"))
+
+
 def test_only_learners_report_run_status(sessions, declare):
     learner, gateway, observer = sessions("learner:l1"), sessions("gateway:gw"), sessions("observer:o1")
-    status = subscribe(gateway, declare, "tendril/learner/runs/*/status")
+    status = subscribe(sessions("operator:op"), declare, "tendril/learner/runs/*/status")
     watching = subscribe(observer, declare, "tendril/learner/runs/*/status")
     # the denied senders are other sessions than the receivers: a session's own subscribers get its
     # puts inside the session, where no router can drop them

@@ -21,7 +21,14 @@ from tendril.core.scenario import Scenario
 from tendril.files import load_builtin_scenario
 from tendril.policy_file import PolicyFile
 from tendril.processes import ProcessGroup, free_port, start_router, start_sim, tendril_command
-from tendril.wire import LEARNER_JOBS_KEY, RunStatus, TrainJob, parse_job_accepted, run_status_key
+from tendril.wire import (
+    LEARNER_JOBS_KEY,
+    RunStatus,
+    TrainJob,
+    learner_status_key,
+    parse_job_accepted,
+    run_status_key,
+)
 from tendril.zenoh_config import open_session
 
 ROBOT = "plane-1"
@@ -74,10 +81,14 @@ def plane(tmp_path_factory):
 
 
 def forge(session, run_id: str, **fields) -> None:
-    """Put a status on the run's key as another learner would, three times (a flood logs once)."""
+    """Put a status as another learner would, three times on its own key (a flood logs once), and once
+    claiming the real learner's name on the forger's key and once on the watchers' key."""
     status = RunStatus(run_id=run_id, learner="evil-learner", iteration=1, total=1, **fields).to_json()
     for _ in range(3):
-        session.put(run_status_key(run_id), status)
+        session.put(learner_status_key("evil-learner", run_id), status)
+    posing = RunStatus(run_id=run_id, learner="true-learner", iteration=1, total=1, **fields).to_json()
+    session.put(learner_status_key("evil-learner", run_id), posing)  # the key names who speaks
+    session.put(run_status_key(run_id), posing)  # the gateway does not listen there
 
 
 def ignored_lines(plane: Plane, run_id: str) -> list[str]:
@@ -95,7 +106,7 @@ def test_forged_statuses_change_no_run_and_the_real_learners_still_do(plane):
     forge(plane.session, run["id"], status="succeeded", policy_id=foreign_policy)
     forge(plane.session, run["id"], status="failed", error="attacker text")
     old_format = json.dumps({"run_id": run["id"], "status": "failed", "iteration": 0, "total": 1, "error": "x"})
-    plane.session.put(run_status_key(run["id"]), old_format.encode())  # no learner: not a status at all
+    plane.session.put(learner_status_key("evil-learner", run["id"]), old_format.encode())  # no learner: not a status
     deadline = time.monotonic() + 10
     while not ignored_lines(plane, run["id"]) and time.monotonic() < deadline:
         time.sleep(0.05)

@@ -103,7 +103,8 @@ def _learner(name: str) -> list[Rule]:
         Rule("query-reply", ("reply",), EGRESS, (f"{robots}/info", alive)),
         Rule("serve", ("declare_queryable", "reply"), INGRESS, (jobs, alive)),
         Rule("queried", ("query",), EGRESS, (jobs, alive, f"{KEY_ROOT}/learner/*/alive")),
-        Rule("report", ("put",), INGRESS, (f"{runs}/*/status",)),
+        # its own status key, which the gateway believes, and the shared one for watchers
+        Rule("report", ("put",), INGRESS, (f"{KEY_ROOT}/learner/{name}/runs/*/status", f"{runs}/*/status")),
         Rule("liveliness", ("liveliness_token",), INGRESS, (f"{KEY_ROOT}/learner/{name}",)),
     ]
 
@@ -117,8 +118,8 @@ def _gateway() -> list[Rule]:
         Rule("query-reply", ("reply",), EGRESS, (jobs, info)),
         Rule("cancel", ("put",), INGRESS, (f"{runs}/*/cancel",)),
         _publisher(),  # it uses session.put today; a declared publisher must not break silently
-        Rule("subscribe", ("declare_subscriber",), INGRESS, (f"{runs}/*/status",)),
-        Rule("receive", ("put",), EGRESS, (f"{runs}/*/status",)),
+        Rule("subscribe", ("declare_subscriber",), INGRESS, (f"{KEY_ROOT}/learner/*/runs/*/status",)),
+        Rule("receive", ("put",), EGRESS, (f"{KEY_ROOT}/learner/*/runs/*/status",)),
         *_liveliness_watch(),
     ]
 
