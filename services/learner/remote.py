@@ -32,7 +32,7 @@ from tendril.core.features import image_features
 from tendril.core.qac import QAC, Convergence, execution_rng
 from tendril.core.scenario import Scenario, Segmentation
 from tendril.errors import InputError
-from tendril.robot_client import CommandFailed, NoReply, RobotClient, StepReply
+from tendril.robot_client import CommandFailed, NoReply, RobotClient, StepReply, check_camera_png
 from tendril.wire import LinkSettings
 
 log = logging.getLogger("tendril.learner")
@@ -139,6 +139,8 @@ class RemoteExecution:
         self.history = [self.agent.theta.tolist()]
 
     def _features(self, reply: StepReply) -> tuple[float, float]:
+        camera = self.scenario.camera
+        check_camera_png(reply.png, camera.width, camera.height)  # before decoding, or keeping, a byte of it
         name = self.lattice.state_name(reply.meta.state)
         if name not in self.images:
             self.images[name] = base64.b64encode(reply.png).decode()

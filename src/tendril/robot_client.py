@@ -66,6 +66,22 @@ class StepReply:
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def check_camera_png(png: bytes, width: int, height: int) -> None:
+    """ValueError unless ``png`` is a PNG of exactly width x height within a size bound, read from
+    its header before a pixel is decoded: a PNG of a few kilobytes can declare gigapixels."""
+    # an 8-bit RGB picture cannot compress to more than its raw size plus the format's overhead
+    if len(png) > 3 * width * height + 64 * 1024:
+        raise ValueError(f"camera payload is {len(png)} bytes, too large for a {width}x{height} picture")
+    if len(png) < 24 or png[:8] != PNG_SIGNATURE or png[12:16] != b"IHDR":
+        raise ValueError("camera payload is not a PNG")
+    declared = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+    if declared != (width, height):
+        raise ValueError(f"camera payload is {declared[0]}x{declared[1]}, the scenario's camera {width}x{height}")
+
+
 @dataclass
 class _Pending:
     payload: bytes

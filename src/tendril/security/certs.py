@@ -127,6 +127,8 @@ def _write_new(path: Path, data: bytes, mode: int) -> None:
             break
         except FileExistsError:
             continue
+        except OSError as exc:
+            raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
     else:
         raise InputError(f"cannot create a temporary file beside {path}")
     try:
@@ -147,7 +149,10 @@ def _out_dir(directory: Path | str) -> Path:
     path = Path(directory)
     if path.exists() and not path.is_dir():
         raise InputError(f"{path} is not a directory")
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot make the directory {path}: {exc.strerror or exc}") from None
     return path
 
 
@@ -198,7 +203,7 @@ def load_ca(directory: Path | str) -> tuple[x509.Certificate, ec.EllipticCurvePr
                              " with --ca") from None
         missing = Path(exc.filename).name
         raise InputError(f"no CA in {ca_dir}: {missing} is missing (run `tendril certs init`)") from None
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:  # OSError: e.g. a key this user may not read
         raise InputError(f"the CA in {ca_dir} cannot be read: {exc}") from None
     if not isinstance(key, ec.EllipticCurvePrivateKey) or key.public_key() != cert.public_key():
         raise InputError(f"{ca_dir / CA_KEY} is not the key of {ca_dir / CA_CERT}")

@@ -1,7 +1,8 @@
-"""Robot discovery believes a robot's id only from the key it answered on, not from its payload.
+"""What a learner believes of a robot's answers: ids from keys, pictures from their headers.
 
 Access control binds what a robot may answer on (`tendril/<its id>/info`), not what its answer
-says; a robot that answers the discovery query as another must not replace or invent that robot.
+says: a robot that answers the discovery query as another must not invent that robot, and a
+picture is checked against the scenario's camera before it is decoded or kept.
 """
 
 import time
@@ -49,3 +50,22 @@ def test_a_robot_answering_as_another_is_not_believed(session):
         for queryable in queryables:
             queryable.undeclare()
     assert [(i.robot, i.version) for i in found] == [("victim", "real")]
+
+
+def test_a_camera_picture_is_checked_from_its_header_before_it_is_decoded():
+    import cv2
+    import numpy as np
+
+    from tendril.robot_client import check_camera_png
+
+    ok, png = cv2.imencode(".png", np.zeros((64, 64, 3), np.uint8))
+    check_camera_png(png.tobytes(), 64, 64)
+    # a tiny file declaring 20000 x 20000 pixels (1.2 GB decoded) is refused from its header
+    bomb = bytearray(png.tobytes())
+    bomb[16:24] = (20000).to_bytes(4, "big") * 2
+    with pytest.raises(ValueError, match="20000x20000"):
+        check_camera_png(bytes(bomb), 64, 64)
+    with pytest.raises(ValueError, match="too large"):
+        check_camera_png(png.tobytes() + b"\0" * (3 * 64 * 64 + 65 * 1024), 64, 64)
+    with pytest.raises(ValueError, match="not a PNG"):
+        check_camera_png(b"GIF89a" + b"\0" * 100, 64, 64)
