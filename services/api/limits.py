@@ -51,7 +51,7 @@ class RequestGate:
             return
         upload = (scope["method"], scope["path"].removeprefix(scope.get("root_path", ""))) in self.uploads
         try:
-            self._check_headers(scope)
+            self._check_headers(scope, upload)
             if upload and self.uploading >= self.settings.api_max_uploads:
                 raise Refused(503, f"{self.uploading} uploads are being handled, the most this gateway takes at once "
                                    "(TENDRIL_API_MAX_UPLOADS): try again shortly",
@@ -71,11 +71,12 @@ class RequestGate:
         finally:
             self.uploading -= upload
 
-    def _check_headers(self, scope: Scope) -> None:
+    def _check_headers(self, scope: Scope, upload: bool) -> None:
         headers = dict(scope["headers"])
         authorization = headers.get(b"authorization")
         try:
-            check_write_header(self.settings, None if authorization is None else authorization.decode("latin-1"))
+            check_write_header(self.settings, None if authorization is None else authorization.decode("latin-1"),
+                               upload)
         except HTTPException as exc:
             raise Refused(exc.status_code, str(exc.detail), exc.headers) from None
         declared = headers.get(b"content-length")

@@ -22,6 +22,8 @@ class ApiSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="TENDRIL_", frozen=True)
 
     api_token: SecretStr | None = Field(None, description="bearer token every write needs")
+    api_upload_token: SecretStr | None = Field(None, description="a second bearer token that may only upload "
+                                                                 "policies (POST /policies): the learners'")
     api_read_token_required: bool = Field(False, description="reads need the token too")
     api_insecure: bool = Field(False, description="allow writes without a token when none is set (local use only)")
     db: Path = Field(Path("tendril-registry.db"), description="SQLite file of the registry")
@@ -38,7 +40,7 @@ class ApiSettings(BaseSettings):
     zenoh_config: Path | None = Field(None, description="Zenoh JSON5 file merged over the defaults "
                                                         "(TLS, access control; docs/security.md)")
 
-    @field_validator("api_token")
+    @field_validator("api_token", "api_upload_token")
     @classmethod
     def _blank_token_is_no_token(cls, token: SecretStr | None) -> SecretStr | None:
         # TENDRIL_API_TOKEN= (empty) must not become a token that an empty header matches

@@ -70,14 +70,20 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
     console = Console()
     url = f"http://127.0.0.1:{port}"
     token = os.environ.get("TENDRIL_API_TOKEN") or secrets.token_urlsafe(24)
+    upload_token = secrets.token_urlsafe(24)  # the learner's: it may upload policies and nothing else
     robot_ids = [f"tendril-{k + 1}" for k in range(robots)]
-    base_env = {"TENDRIL_API_TOKEN": token, "TENDRIL_DB": str(data / "registry.db"), "TENDRIL_LEARNER_ID": LEARNER_ID}
+    # each child gets only the secrets its own work needs
+    base_env = {"TENDRIL_API_TOKEN": "", "TENDRIL_API_UPLOAD_TOKEN": ""}
+    api_env = {"TENDRIL_API_TOKEN": token, "TENDRIL_API_UPLOAD_TOKEN": upload_token,
+               "TENDRIL_DB": str(data / "registry.db")}
+    learner_env = {"TENDRIL_API_TOKEN": upload_token, "TENDRIL_LEARNER_ID": LEARNER_ID}
     if insecure:
         endpoint = f"tcp/127.0.0.1:{router_port}"
         Console(stderr=True).print(
             "[bold yellow]warning:[/] --insecure: plain tcp/ without certificates or access control; anyone who "
             f"reaches {endpoint} controls the robots and can poison the policies served", highlight=False)
-        env_of = {name: base_env for name in ("router", "robot_sim", "api", "learner", *robot_ids)}
+        env_of = {"router": base_env, "robot_sim": base_env, "api": {**base_env, **api_env},
+                  "learner": {**base_env, **learner_env}}
     else:
         from .secure_plane import GATEWAY_ID, ROUTER_ID, secure_plane
 
@@ -87,8 +93,9 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
         def env_for(role: str, name: str) -> dict[str, str]:
             return {**base_env, "TENDRIL_ZENOH_CONFIG": str(plane.config(role, name))}
 
-        env_of = {"router": env_for("router", ROUTER_ID), "api": env_for("gateway", GATEWAY_ID),
-                  "learner": env_for("learner", LEARNER_ID), **{r: env_for("robot", r) for r in robot_ids}}
+        env_of = {"router": env_for("router", ROUTER_ID), "api": {**env_for("gateway", GATEWAY_ID), **api_env},
+                  "learner": {**env_for("learner", LEARNER_ID), **learner_env},
+                  **{r: env_for("robot", r) for r in robot_ids}}
     started = time.monotonic()
     stop = _stop_on_signals()
     with ProcessGroup(data / "logs") as group:

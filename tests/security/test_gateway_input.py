@@ -294,3 +294,19 @@ def test_an_upload_takes_the_content_types_every_other_body_takes(tmp_path, poli
         first = client.post("/policies", content=variant(policy, "other"), headers={**AUTH, **JSON}).json()["id"]
         tags = client.post(f"/policies/{first}/tags", content='{"tags": ["t"]}', headers=headers)
         assert tags.status_code == (415 if status == 415 else 200), tags.text
+
+
+def test_the_upload_token_uploads_policies_and_nothing_else(tmp_path, policy):
+    upload = {"Authorization": "Bearer learners-only", "Content-Type": "application/json"}
+    with local_client(tmp_path, api_upload_token="learners-only") as client:
+        stored = client.post("/policies", content=variant(policy, "up-1"), headers=upload)
+        assert stored.status_code == 201, stored.text
+        # what a stolen learner must not do: start runs, re-point aliases, tag policies
+        for method, path, body in (("POST", "/runs", {"scenario": "planar", "iterations": 10}),
+                                   ("PUT", "/aliases/planar/production", {"policy_id": stored.json()["id"]}),
+                                   ("POST", f"/policies/{stored.json()['id']}/tags", {"tags": ["x"]})):
+            reply = client.request(method, path, json=body, headers=upload)
+            assert reply.status_code == 403 and "upload token" in reply.text, (path, reply.text)
+        # the full token still does everything
+        assert client.put("/aliases/planar/production", json={"policy_id": stored.json()["id"]},
+                          headers=AUTH).status_code == 200

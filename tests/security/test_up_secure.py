@@ -105,7 +105,7 @@ def test_an_observer_sees_camera_images_but_cannot_command(up):
         camera = Inbox(observer, robot_keys("tendril-1").camera)
         with RobotClient(operator, "tendril-1") as robot:
             before = robot.goto(3).meta.state
-            assert camera.wait(1), "the observer saw no camera image"
+            assert camera.wait(1, timeout_s=10), "the observer saw no camera image"
             assert camera.samples[-1].payload.to_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
             # the observer's own command: a goto to another state, put straight on the command key
             observer.put(robot_keys("tendril-1").cmd, Command(run=uuid.uuid4().hex, seq=0, op="goto",
@@ -122,9 +122,17 @@ def test_robot_one_cannot_speak_for_robot_two(up):
     with sessions_as(plane, ("robot", "tendril-1"), ("observer", OBSERVER_ID)) as (robot_one, observer):
         forged, own = Inbox(observer, robot_keys("tendril-2").camera), Inbox(observer, robot_keys("tendril-1").camera)
         meta = ReplyMeta(run="forged", seq=0, state=11, valid=True, reason=None, stamp=time.time())
+        deadline = time.monotonic() + 10
+        while not own.samples:  # until the router routes the observer's fresh subscriptions
+            assert time.monotonic() < deadline, "robot tendril-1 could not publish its own camera"
+            robot_one.put(robot_keys("tendril-1").camera, b"\x89PNG own", attachment=meta.to_json())
+            own.wait(1, timeout_s=0.2)
         robot_one.put(robot_keys("tendril-2").camera, b"\x89PNG all goal", attachment=meta.to_json())
-        robot_one.put(robot_keys("tendril-1").camera, b"\x89PNG own", attachment=meta.to_json())
-        assert own.wait(1), "robot tendril-1 could not publish its own camera"
+        robot_one.put(robot_keys("tendril-1").camera, b"\x89PNG after", attachment=meta.to_json())
+        deadline = time.monotonic() + 5
+        while b"\x89PNG after" not in [x.payload.to_bytes() for x in own.samples]:
+            assert time.monotonic() < deadline, "the marker behind the forged picture never came"
+            time.sleep(0.02)
         time.sleep(QUIET_S)
         assert forged.samples == [], "robot tendril-1 published as tendril-2"
 

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response, status
 
 from tendril.policy_file import ActionTable, PolicyFile, history_iterations
 
-from ..auth import require_read, require_write
+from ..auth import require_read, require_upload, require_write
 from ..deps import policy_labels, registry, stored_policy
 from ..errors import ERROR_RESPONSES, body_as
 from ..schemas import (
@@ -52,7 +52,7 @@ def list_policies(reg: Annotated[Registry, Depends(registry)], scenario: Scenari
 
 
 @router.post(UPLOAD_PATH, response_model=PolicyCreated, status_code=status.HTTP_201_CREATED,
-             dependencies=[Depends(require_write)], openapi_extra={"requestBody": POLICY_BODY},
+             dependencies=[Depends(require_upload)], openapi_extra={"requestBody": POLICY_BODY},
              responses={200: {"model": PolicyCreated, "description": "an identical policy was stored already"}})
 async def upload_policy(request: Request, response: Response,
                         reg: Annotated[Registry, Depends(registry)]) -> PolicyCreated:
