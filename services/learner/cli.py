@@ -86,7 +86,8 @@ def learner(
     from tendril.processes import wait_for_stop_signal
     from tendril.settings import load_settings
     from tendril.wire import LEARNER_JOBS_KEY
-    from tendril.zenoh_config import open_session, plane_endpoints
+    from tendril.security.identity import check_serves
+    from tendril.zenoh_config import config_document, open_session, plane_endpoints
 
     from .service import LearnerService, PolicyUploader
 
@@ -94,6 +95,8 @@ def learner(
     favour_latency()
     settings = load_settings(router_endpoint=connect, runs_dir=None if runs_dir is None else str(runs_dir),
                              api_url=api_url, zenoh_config=zenoh_config)
+    check_serves(config_document("client", connect=settings.connect_endpoints, config_file=settings.zenoh_config),
+                 "learner", [settings.learner_id])
     session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
                            config_file=settings.zenoh_config)
     service = LearnerService(session, Path(settings.runs_dir), PolicyUploader(settings.api_url, settings.api_token),

@@ -89,13 +89,15 @@ def sim(
     link = settings.link()
 
     from tendril.link import favour_latency
-    from tendril.zenoh_config import open_session, plane_endpoints
+    from tendril.security.identity import check_serves
+    from tendril.zenoh_config import config_document, open_session, plane_endpoints
 
     from .scene import RenderingUnavailable
     from .service import SimHost
 
     favour_latency()
-
+    check_serves(config_document("client", connect=settings.connect_endpoints, config_file=settings.zenoh_config),
+                 "robot", settings.robots)
     session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
                            config_file=settings.zenoh_config)
     try:
