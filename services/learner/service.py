@@ -133,7 +133,7 @@ class LearnerService:
             self._runs[job.run_id] = _Placeholder()
         write_json(self.runs_dir / job.run_id / "job.json", json.loads(job.model_dump_json()))
         thread = threading.Thread(target=self._run, args=(job,), name=f"job-{job.run_id}", daemon=True)
-        self._threads.append(thread)
+        self._threads = [t for t in self._threads if t.is_alive()] + [thread]  # finished runs leave no trace
         thread.start()
 
     def _run(self, job: TrainJob) -> None:

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .security.acl import access_control
-from .security.certs import (CA_CERT, Identity, identities, identity_files, init_ca, issue, tls_config,
+from .errors import InputError
+from .security.certs import (CA_CERT, Identity, identities, identity_files, init_ca, issue, tls_config, verify,
                              write_zenoh_config)
 from .zenoh_config import merge
 
@@ -47,6 +48,11 @@ class SecurePlane:
         for role, name in self.wanted():
             if (role, name) not in issued:
                 issue(self.folder, role, name)
+                continue
+            try:  # issued before: still there, still this CA's and still current?
+                verify(self.folder, self.identity(role, name))
+            except InputError:
+                issue(self.folder, role, name, force=True)
         everyone = identities(self.folder)
         router = self.identity("router", ROUTER_ID)
         write_zenoh_config(self.config("router", ROUTER_ID), merge(

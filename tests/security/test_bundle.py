@@ -64,3 +64,16 @@ def test_the_router_bundle_alone_carries_access_control(tmp_path):
     for folder, config in configs.items():
         has_acl = "access_control" in json.loads(config.read_text())
         assert has_acl == (folder == "router"), folder
+
+
+def test_tendril_up_reissues_a_certificate_that_is_gone_or_from_another_ca(tmp_path):
+    from tendril.secure_plane import SecurePlane
+
+    plane = SecurePlane(tmp_path / "pki", "tls/127.0.0.1:7447", ("tendril-1",), "learner-1")
+    plane.prepare()
+    learner = plane.identity("learner", "learner-1")
+    kept = plane.identity("gateway", "gateway").cert.read_bytes()
+    learner.cert.unlink()
+    plane.prepare()  # a second `tendril up` on the same data
+    verify(plane.folder, learner)
+    assert plane.identity("gateway", "gateway").cert.read_bytes() == kept  # what was fine is kept
