@@ -11,9 +11,8 @@ from tendril.errors import InputError
 from tendril.zenoh_config import (
     MAX_CONFIG_BYTES,
     config_document,
-    endpoints,
+    document_endpoints,
     is_secured,
-    plane_endpoints,
     zenoh_config,
 )
 
@@ -29,7 +28,7 @@ def test_defaults_are_a_loopback_client_without_multicast():
     assert document["mode"] == "client"
     assert document["connect"]["endpoints"] == ["tcp/127.0.0.1:7447"]
     assert document["scouting"]["multicast"]["enabled"] is False
-    assert not is_secured(zenoh_config("client"), "client")
+    assert not is_secured(document)
 
 
 def test_a_json5_file_is_merged_key_by_key_over_the_defaults(tmp_path):
@@ -43,16 +42,17 @@ def test_a_json5_file_is_merged_key_by_key_over_the_defaults(tmp_path):
     assert document["connect"]["endpoints"] == ["tls/127.0.0.1:7448"]
     assert document["scouting"]["multicast"]["enabled"] is False  # kept beside the file's gossip
     assert document["scouting"]["gossip"]["enabled"] is False
-    config = zenoh_config("client", config_file=path)
-    assert endpoints(config, "client") == ["tls/127.0.0.1:7448"]
-    assert is_secured(config, "client")
+    zenoh_config("client", config_file=path)  # zenoh takes it
+    assert document_endpoints(document) == ["tls/127.0.0.1:7448"]
+    assert is_secured(document)
 
 
 def test_explicit_endpoints_win_over_the_file_and_the_mode_is_the_process_own(tmp_path):
     path = write(tmp_path, '{mode: "router", connect: {endpoints: ["tls/127.0.0.1:7448"]}}')
-    assert plane_endpoints("client", ["tcp/127.0.0.1:9000"], path) == ["tcp/127.0.0.1:9000"]
+    assert document_endpoints(config_document("client", connect=["tcp/127.0.0.1:9000"], config_file=path)) \
+        == ["tcp/127.0.0.1:9000"]
     assert config_document("client", config_file=path)["mode"] == "client"
-    assert plane_endpoints("router", ["tcp/127.0.0.1:9001"], None) == ["tcp/127.0.0.1:9001"]
+    assert document_endpoints(config_document("router", listen=["tcp/127.0.0.1:9001"])) == ["tcp/127.0.0.1:9001"]
 
 
 @pytest.mark.parametrize("text, message", [

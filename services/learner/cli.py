@@ -85,9 +85,9 @@ def learner(
     from tendril.link import favour_latency
     from tendril.processes import wait_for_stop_signal
     from tendril.settings import load_settings
-    from tendril.wire import LEARNER_JOBS_KEY
     from tendril.security.identity import check_serves
-    from tendril.zenoh_config import config_document, open_session, plane_endpoints
+    from tendril.wire import LEARNER_JOBS_KEY
+    from tendril.zenoh_config import config_document, document_endpoints, open_document
 
     from .service import LearnerService, PolicyUploader
 
@@ -95,14 +95,14 @@ def learner(
     favour_latency()
     settings = load_settings(router_endpoint=connect, runs_dir=None if runs_dir is None else str(runs_dir),
                              api_url=api_url, zenoh_config=zenoh_config)
-    check_serves(config_document("client", connect=settings.connect_endpoints, config_file=settings.zenoh_config),
-                 "learner", [settings.learner_id])
-    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
-                           config_file=settings.zenoh_config)
+    document = config_document("client", connect=settings.connect_endpoints,
+                               connect_timeout_s=settings.connect_timeout_s, config_file=settings.zenoh_config)
+    check_serves(document, "learner", [settings.learner_id])
+    session = open_document(document, settings.zenoh_config)
     service = LearnerService(session, Path(settings.runs_dir), PolicyUploader(settings.api_url, settings.api_token),
                              settings.learner_id)
     target = f", uploading to {settings.api_url}" if settings.api_url else ""
-    where = ", ".join(plane_endpoints("client", settings.connect_endpoints, settings.zenoh_config))
+    where = ", ".join(document_endpoints(document))
     print(f"tendril learner ready: {settings.learner_id}, jobs on {LEARNER_JOBS_KEY} via {where}"
           f"{target}", flush=True)
     try:

@@ -36,22 +36,21 @@ def router(
     ] = None,
     zenoh_config: Path | None = zenoh_config_option(),
 ) -> None:
-    import zenoh
-
-    from tendril.zenoh_config import endpoints, is_secured, zenoh_config as make_config
+    from tendril.errors import InputError
+    from tendril.zenoh_config import config_document, document_endpoints, is_secured, open_document
 
     settings = load_settings(zenoh_config=zenoh_config)
-    config = make_config("router", listen=listen or settings.connect_endpoints, config_file=settings.zenoh_config)
-    used = endpoints(config, "router")
-    if not is_secured(config, "router"):
+    document = config_document("router", listen=listen or settings.connect_endpoints, config_file=settings.zenoh_config)
+    used = document_endpoints(document)
+    if not is_secured(document):
         Console(stderr=True).print(
             "[bold yellow]warning:[/] this router does not ask its clients for certificates (tls/ with mTLS): "
             "anyone who reaches it controls the robots and the runs (docs/security.md; `tendril certs`)",
             highlight=False, soft_wrap=True)
     try:
-        session = zenoh.open(config)
-    except zenoh.ZError as exc:
-        fail(f"the router cannot listen on {', '.join(used)}: {str(exc).split(' at /')[0]}")
+        session = open_document(document, settings.zenoh_config)
+    except InputError as exc:
+        fail(str(exc))
     print(f"tendril router ready: listening on {', '.join(used)}", flush=True)
     wait_for_stop_signal()
     session.close()
@@ -90,23 +89,23 @@ def sim(
 
     from tendril.link import favour_latency
     from tendril.security.identity import check_serves
-    from tendril.zenoh_config import config_document, open_session, plane_endpoints
+    from tendril.zenoh_config import config_document, document_endpoints, open_document
 
     from .scene import RenderingUnavailable
     from .service import SimHost
 
     favour_latency()
-    check_serves(config_document("client", connect=settings.connect_endpoints, config_file=settings.zenoh_config),
-                 "robot", settings.robots)
-    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
-                           config_file=settings.zenoh_config)
+    document = config_document("client", connect=settings.connect_endpoints,
+                               connect_timeout_s=settings.connect_timeout_s, config_file=settings.zenoh_config)
+    check_serves(document, "robot", settings.robots)
+    session = open_document(document, settings.zenoh_config)
     try:
         host = SimHost(session, model, settings.robots, link, settings.seed)
     except RenderingUnavailable as exc:
         session.close()
         fail(f"cannot render: {exc}")
     lattice = model.lattice()
-    where = ", ".join(plane_endpoints("client", settings.connect_endpoints, settings.zenoh_config))
+    where = ", ".join(document_endpoints(document))
     for robot_id in host.robots:
         print(
             f"tendril sim ready: robot {robot_id} on {where} "

@@ -33,7 +33,6 @@ from .errors import InputError
 from .wire import DEFAULT_ROUTER_ENDPOINT
 
 MODES = ("client", "peer", "router")
-DEFAULT_ENDPOINT = DEFAULT_ROUTER_ENDPOINT
 # A Zenoh configuration is a few kilobytes; a larger file is a mistake (or /dev/zero).
 MAX_CONFIG_BYTES = 1024 * 1024
 CONFIG_ENV = "TENDRIL_ZENOH_CONFIG"
@@ -89,13 +88,20 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def with_files_beside(document: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """``document`` with relative TLS file paths made relative to ``folder`` (the config file's)."""
-    tls = document
+def tls_section(document: dict[str, Any]) -> dict[str, Any] | None:
+    """The document's ``transport/link/tls`` object, or None when it has none (or a malformed one,
+    which zenoh itself then names)."""
+    tls: Any = document
     for key in ("transport", "link", "tls"):
         tls = tls.get(key) if isinstance(tls, dict) else None
-    if not isinstance(tls, dict):
-        return document  # zenoh itself says what is wrong with a malformed section
+    return tls if isinstance(tls, dict) else None
+
+
+def with_files_beside(document: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """``document`` with relative TLS file paths made relative to ``folder`` (the config file's)."""
+    tls = tls_section(document)
+    if tls is None:
+        return document
     resolved = {key: str(folder.absolute() / value) if key in TLS_FILE_KEYS and isinstance(value, str)
                 and not Path(value).is_absolute() else value for key, value in tls.items()}
     return merge(document, {"transport": {"link": {"tls": resolved}}})
@@ -117,7 +123,7 @@ def config_document(
         document = merge(document, with_files_beside(read_config_file(config_file), Path(config_file).parent))
     document["mode"] = mode
     role_key = "listen" if mode == "router" else "connect"
-    certified = _names_certificate(document, role_key)
+    certified = bool((tls_section(document) or {}).get(f"{role_key}_certificate"))
     for key, explicit in (("connect", connect), ("listen", listen)):
         section = document.setdefault(key, {})
         if not isinstance(section, dict):
@@ -126,7 +132,7 @@ def config_document(
             section["endpoints"] = [check_endpoint(e) for e in explicit]
         elif key == role_key and not section.get("endpoints"):
             # a file with this side's certificate means TLS: never fall back to cleartext
-            section["endpoints"] = [DEFAULT_ENDPOINT.replace("tcp/", "tls/") if certified else DEFAULT_ENDPOINT]
+            section["endpoints"] = [DEFAULT_ROUTER_ENDPOINT.replace("tcp/", "tls/") if certified else DEFAULT_ROUTER_ENDPOINT]
     clear = [e for e in document[role_key].get("endpoints", []) if str(e).split("/", 1)[0] not in SECURE_PROTOCOLS]
     if certified and clear:
         raise InputError(f"the zenoh config names a TLS certificate, but {', '.join(clear)} is not tls/ or quic/: "
@@ -134,14 +140,6 @@ def config_document(
     if connect_timeout_s is not None:
         document["connect"]["timeout_ms"] = round(connect_timeout_s * 1000)
     return document
-
-
-def _names_certificate(document: dict[str, Any], side: str) -> bool:
-    """Whether the document's TLS block gives a certificate for this side (listen or connect)."""
-    tls = document
-    for key in ("transport", "link", "tls"):
-        tls = tls.get(key) if isinstance(tls, dict) else None
-    return isinstance(tls, dict) and bool(tls.get(f"{side}_certificate"))
 
 
 def zenoh_config(
@@ -159,33 +157,27 @@ def zenoh_config(
     """
     document = config_document(mode, connect=connect, listen=listen, connect_timeout_s=connect_timeout_s,
                                config_file=config_file)
+    return to_zenoh_config(document, config_file)
+
+
+def to_zenoh_config(document: dict[str, Any], source: Path | str | None = None) -> zenoh.Config:
+    """The zenoh.Config of a document made by config_document; ``source`` names its file in errors."""
     try:
         return zenoh.Config.from_json5(json.dumps(document))
     except (zenoh.ZError, ValueError) as exc:
-        where = f"zenoh config {config_file}" if config_file else "zenoh config"
+        where = f"zenoh config {source}" if source else "zenoh config"
         raise InputError(f"{where}: zenoh refuses it ({_brief(exc)})") from None
 
 
-def endpoints(config: zenoh.Config, mode: str) -> list[str]:
-    """The endpoints a session of this mode uses: where it listens (router) or connects."""
-    key = "listen/endpoints" if mode == "router" else "connect/endpoints"
-    value = json.loads(config.get_json(key))
-    if isinstance(value, dict):  # zenoh may key endpoints by mode
-        value = value.get(mode, [])
-    return list(value)
+def document_endpoints(document: dict[str, Any]) -> list[str]:
+    """The endpoints a session of the document connects to (listens on, for a router)."""
+    return list(document["listen" if document["mode"] == "router" else "connect"]["endpoints"])
 
 
-def plane_endpoints(mode: str, connect: Sequence[str] = (), config_file: Path | str | None = None) -> list[str]:
-    """The endpoints a session opened with these arguments connects to (listens on, for a router)."""
-    document = config_document(mode, connect=connect if mode != "router" else (),
-                               listen=connect if mode == "router" else (), config_file=config_file)
-    return list(document["listen" if mode == "router" else "connect"]["endpoints"])
-
-
-def is_secured(config: zenoh.Config, mode: str) -> bool:
+def is_secured(document: dict[str, Any]) -> bool:
     """Whether every endpoint is TLS or QUIC with mutual authentication: only then is a peer known."""
-    secure = all(e.split("/", 1)[0] in SECURE_PROTOCOLS for e in endpoints(config, mode))
-    return secure and json.loads(config.get_json("transport/link/tls")).get("enable_mtls") is True
+    secure = all(str(e).split("/", 1)[0] in SECURE_PROTOCOLS for e in document_endpoints(document))
+    return secure and (tls_section(document) or {}).get("enable_mtls") is True
 
 
 def open_session(
@@ -196,13 +188,20 @@ def open_session(
     connect_timeout_s: float | None = None,
     config_file: Path | str | None = None,
 ) -> zenoh.Session:
-    """``zenoh.open`` on ``zenoh_config(...)``, failing with an InputError a user can act on."""
-    config = zenoh_config(mode, connect=connect, listen=listen, connect_timeout_s=connect_timeout_s,
-                          config_file=config_file)
+    """``zenoh.open`` on ``config_document(...)``, failing with an InputError a user can act on."""
+    document = config_document(mode, connect=connect, listen=listen, connect_timeout_s=connect_timeout_s,
+                               config_file=config_file)
+    return open_document(document, config_file)
+
+
+def open_document(document: dict[str, Any], source: Path | str | None = None) -> zenoh.Session:
+    """``zenoh.open`` on a document from config_document: a process that inspects its configuration
+    first (whose certificate, which endpoints) opens the very one it inspected, read once."""
+    config, mode = to_zenoh_config(document, source), document["mode"]
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
-        used = endpoints(config, mode)
+        used = document_endpoints(document)
         where = f"listen on {', '.join(used)}" if mode == "router" else f"connect to {', '.join(used)}"
         hint = "; is a router running there? (`tendril router --listen ENDPOINT`)" if mode == "client" else ""
         if any(e.startswith("tls/") for e in used) and mode == "client":

@@ -15,15 +15,13 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from ..errors import InputError
+from ..zenoh_config import tls_section
 from .certs import FLEET, parse_common_name
 
 
 def connecting_identity(document: dict[str, Any]) -> tuple[str, str] | None:
     """(role, name) on the certificate a Zenoh config connects with, or None without one."""
-    tls = document
-    for key in ("transport", "link", "tls"):
-        tls = tls.get(key) if isinstance(tls, dict) else None
-    path = tls.get("connect_certificate") if isinstance(tls, dict) else None
+    path = (tls_section(document) or {}).get("connect_certificate")
     if not path:
         return None
     try:
