@@ -2,9 +2,12 @@
 
 `tendril up` uses it to run router, robots, learner and gateway over ``tls/``
 with mutual authentication and the access control of ``tendril.security.acl``.
-Everything lives in one folder (``DATA/pki``), made once and reused: a second
-`tendril up` on the same data issues only the identities that are missing, so
-certificates handed to operators stay valid.
+It is the compose deployment's layout (``tendril.security.bundle.deployment``)
+in ``DATA/pki``, with the router's endpoint in every config and one identity
+per robot: ``DATA/pki/ca`` holds the CA, and each identity's folder its
+certificate, its key and its ``zenoh.json5``. Made once and reused: a second
+`tendril up` on the same data issues only what is missing or no longer valid,
+so certificates handed to operators stay valid.
 """
 
 from __future__ import annotations
@@ -13,16 +16,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from .security.acl import access_control
-from .errors import InputError
-from .security.certs import (CA_CERT, Identity, identities, identity_files, init_ca, issue, tls_config, verify,
-                             write_zenoh_config)
-from .zenoh_config import merge
+from .security.bundle import (CA_FOLDER, CONFIG_NAME, GATEWAY_ID, OBSERVER_ID, OPERATOR_ID, ROUTER_ID, deployment,
+                              folder_of)
+from .security.certs import Identity, identity_files
 
-GATEWAY_ID = "gateway"
-OPERATOR_ID = "operator"
-OBSERVER_ID = "observer"
-ROUTER_ID = "router"
+__all__ = ["GATEWAY_ID", "OBSERVER_ID", "OPERATOR_ID", "ROUTER_ID", "SecurePlane", "secure_plane"]
 
 
 @dataclass(frozen=True)
@@ -34,41 +32,22 @@ class SecurePlane:
     robots: tuple[str, ...]
     learner_id: str
 
-    def wanted(self) -> list[tuple[str, str]]:
-        """(role, name) of every identity this deployment needs, the router first."""
-        return [("router", ROUTER_ID), *(("robot", r) for r in self.robots), ("learner", self.learner_id),
-                ("gateway", GATEWAY_ID), ("operator", OPERATOR_ID), ("observer", OBSERVER_ID)]
-
     def prepare(self) -> None:
-        """A CA (once), the missing certificates, and every process's Zenoh config, rewritten each time."""
-        if not (self.folder / CA_CERT).exists():
-            init_ca(self.folder)
-        issued = {(i.role, i.name) for i in identities(self.folder)} if (self.folder / "identities.json").exists() \
-            else set()
-        for role, name in self.wanted():
-            if (role, name) not in issued:
-                issue(self.folder, role, name)
-                continue
-            try:  # issued before: still there, still this CA's and still current?
-                verify(self.folder, self.identity(role, name))
-            except InputError:
-                issue(self.folder, role, name, force=True)
-        everyone = identities(self.folder)
-        router = self.identity("router", ROUTER_ID)
-        write_zenoh_config(self.config("router", ROUTER_ID), merge(
-            tls_config(self.folder, router, listen=True),
-            {"listen": {"endpoints": [self.endpoint]}, **access_control(everyone)}))
-        for role, name in self.wanted()[1:]:
-            write_zenoh_config(self.config(role, name), merge(
-                tls_config(self.folder, self.identity(role, name), listen=False),
-                {"connect": {"endpoints": [self.endpoint]}}))
+        """The CA (once), the missing or invalid certificates, and every process's Zenoh config."""
+        deployment(self.folder, router_sans=(), learners=(self.learner_id,), robots=self.robots,
+                   endpoint=self.endpoint)
+
+    @property
+    def ca(self) -> Path:
+        """The CA's folder: its certificate and key, and every identity as issued."""
+        return self.folder / CA_FOLDER
 
     def identity(self, role: str, name: str) -> Identity:
-        return identity_files(self.folder, role, name)
+        return identity_files(self.ca, role, name)
 
     def config(self, role: str, name: str) -> Path:
         """The Zenoh config file of that identity (``--zenoh-config`` / TENDRIL_ZENOH_CONFIG)."""
-        return self.folder / "zenoh" / f"{role}-{name}.json5"
+        return self.folder / folder_of(role, name, self.robots, (self.learner_id,)) / CONFIG_NAME
 
 
 def secure_plane(data: Path, router_port: int, robots: Sequence[str], learner_id: str) -> SecurePlane:

@@ -75,5 +75,5 @@ def test_tendril_up_reissues_a_certificate_that_is_gone_or_from_another_ca(tmp_p
     kept = plane.identity("gateway", "gateway").cert.read_bytes()
     learner.cert.unlink()
     plane.prepare()  # a second `tendril up` on the same data
-    verify(plane.folder, learner)
+    verify(plane.ca, learner)
     assert plane.identity("gateway", "gateway").cert.read_bytes() == kept  # what was fine is kept

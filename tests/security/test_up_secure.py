@@ -77,7 +77,7 @@ def test_the_plane_is_tls_with_mutual_authentication(up):
     config = json.loads(plane.config("router", "router").read_text())
     assert config["transport"]["link"]["tls"]["enable_mtls"] is True
     assert config["access_control"]["default_permission"] == "deny"
-    for key in plane.folder.glob("*.key"):
+    for key in plane.folder.rglob("*.key"):
         assert key.stat().st_mode & 0o777 == 0o600, key
 
 
@@ -86,7 +86,7 @@ def test_a_client_without_a_certificate_cannot_connect(up, tmp_path):
     with pytest.raises(InputError, match="cannot connect"):
         open_session("client", connect=[plane.endpoint.replace("tls/", "tcp/")], connect_timeout_s=2)
     no_cert = tmp_path / "no-cert.json5"
-    no_cert.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(plane.folder / "ca.crt")}}}}))
+    no_cert.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(plane.ca / "ca.crt")}}}}))
     with pytest.raises(InputError, match="cannot connect"):
         open_session("client", connect=[plane.endpoint], config_file=no_cert, connect_timeout_s=2)
 

@@ -47,6 +47,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any, NamedTuple
 
+from ..errors import InputError
 from ..wire import KEY_ROOT
 from .certs import ROLES, Identity, parse_common_name
 
@@ -156,6 +157,15 @@ def role_rules(role: str, name: str) -> list[Rule]:
     if role == "learner":
         return _learner(name)
     return {"router": list, "gateway": _gateway, "operator": _operator, "observer": _observer}[role]()
+
+
+def router_access_control(role: str, identities: Iterable[Identity | str]) -> dict[str, Any]:
+    """``access_control(identities)`` for the Zenoh file of an identity of ``role``: a router's only,
+    since the router enforces it (in a client's file it would check nothing)."""
+    if role != "router":
+        raise InputError(f"--acl is for the router's file only, not a {role}'s: access control is enforced "
+                         "by the router")
+    return access_control(identities)
 
 
 def access_control(identities: Iterable[Identity | str]) -> dict[str, Any]:

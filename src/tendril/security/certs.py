@@ -338,12 +338,14 @@ def verify(directory: Path | str, identity: Identity) -> x509.Certificate:
     return cert
 
 
-def tls_config(directory: Path | str, identity: Identity | str, *, listen: bool) -> dict[str, Any]:
+def tls_config(directory: Path | str | None, identity: Identity | str, *, listen: bool) -> dict[str, Any]:
     """The ``transport/link/tls`` block for ``identity`` (an Identity or ``ROLE:NAME``).
 
     ``directory`` is where the files are as the process reading the config sees
     them (a container's mount point, say); it is made absolute because Zenoh
-    resolves relative paths against the process's working directory. The files
+    resolves relative paths against the process's working directory. ``None``
+    gives bare file names, for a config file that lies beside them: Tendril
+    takes them from the file's folder (zenoh_config.with_files_beside). The files
     are not opened here. ``listen=True`` gives the router's listening side,
     else a client's connecting side; mTLS and name verification are on either way.
     """
@@ -351,12 +353,14 @@ def tls_config(directory: Path | str, identity: Identity | str, *, listen: bool)
         role, name = parse_common_name(identity)
     else:
         role, name = identity.role, identity.name
-    base = Path(directory).absolute()
+    def at(file: str) -> str:
+        return file if directory is None else str(Path(directory).absolute() / file)
+
     side = "listen" if listen else "connect"
     return {"transport": {"link": {"tls": {
-        "root_ca_certificate": str(base / CA_CERT),
-        f"{side}_certificate": str(base / f"{file_stem(role, name)}.crt"),
-        f"{side}_private_key": str(base / f"{file_stem(role, name)}.key"),
+        "root_ca_certificate": at(CA_CERT),
+        f"{side}_certificate": at(f"{file_stem(role, name)}.crt"),
+        f"{side}_private_key": at(f"{file_stem(role, name)}.key"),
         "enable_mtls": True,
         "verify_name_on_connect": True,
     }}}}

@@ -89,20 +89,17 @@ def config(
 ) -> None:
     """Write a Zenoh file with this identity's TLS block: listening for a router, connecting otherwise."""
     from ..errors import InputError
-    from .acl import access_control
     from ..zenoh_config import merge
+    from .acl import router_access_control
     from .certs import identities, parse_common_name, tls_config, verify, write_zenoh_config
 
     role, _ = parse_common_name(identity)
     issued = {i.common_name: i for i in identities(directory)}
     if identity not in issued:
         raise InputError(f"{identity} is not issued in {directory}; issued: {', '.join(issued) or 'none'}")
-    if with_acl and role != "router":
-        raise InputError("--acl is for the router's file only: access control is enforced by the router")
+    acl = router_access_control(role, issued.values()) if with_acl else {}
     verify(directory, issued[identity])  # refuse to write a file naming an expired or foreign certificate
-    config = tls_config(files_at if files_at is not None else directory, identity, listen=role == "router")
-    if with_acl:
-        config = merge(config, access_control(issued.values()))
+    config = merge(tls_config(files_at if files_at is not None else directory, identity, listen=role == "router"), acl)
     write_zenoh_config(out, config)
     print(f"zenoh config written: {out} ({identity}{', with access control' if with_acl else ''})")
 
