@@ -291,8 +291,9 @@ MAX_JOB_BYTES = 1_000_000
 MAX_STATUS_ERROR_CHARS = 4000
 MAX_STATUS_BYTES = 32_768
 # What one run may ask of a learner, in steps (iterations x executions): 10^7
-# steps keep one robot busy for about three hours at 1 ms a step, and the
-# learner's per-step records (theta's history) within a few hundred MB.
+# steps keep one robot busy for about three hours at 1 ms a step. The learner
+# still keeps theta's whole history of such a run (about 1.6 GB as Python lists,
+# rewritten in every checkpoint); only the policy file downsamples it.
 MAX_RUN_STEPS = 10_000_000
 LearnerId = Annotated[str, Field(pattern=ROBOT_ID_PATTERN.pattern,
                                  description="the learner's id (TENDRIL_LEARNER_ID), one chunk of a key expression")]
