@@ -34,6 +34,7 @@ from .wire import (
     Op,
     ReplyMeta,
     RobotInfo,
+    parse_bounded,
     parse_state_message,
     robot_keys,
 )
@@ -67,6 +68,13 @@ class StepReply:
 
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+# A robot's info carries its scenario (at most a scenario file's 1 MB) and its lattice's state names.
+MAX_INFO_BYTES = 4_000_000
+
+
+def parse_robot_info(data: bytes) -> RobotInfo:
+    """An answer of ``tendril/<robot>/info``, its size checked first; InputError says what is wrong."""
+    return parse_bounded(RobotInfo, data, MAX_INFO_BYTES, "robot info")
 
 
 def check_camera_png(png: bytes, width: int, height: int) -> None:
@@ -147,7 +155,7 @@ class RobotClient:
 
     def info(self, timeout_s: float = 5.0) -> RobotInfo:
         """The robot's RobotInfo (scenario, lattice, link, current state)."""
-        return RobotInfo.model_validate_json(self._query(self.keys.info, None, timeout_s))
+        return parse_robot_info(self._query(self.keys.info, None, timeout_s))
 
     def link(self, change: LinkChange | None = None, timeout_s: float = 5.0) -> LinkSettings:
         """The robot's link settings, after applying ``change`` if given (InputError if refused)."""
@@ -221,9 +229,9 @@ def discover_robots(session: zenoh.Session, timeout_s: float = 2.0) -> list[Robo
         if reply.ok is None:
             continue
         try:
-            info = RobotInfo.model_validate_json(reply.ok.payload.to_bytes())
-        except ValidationError:
-            continue  # not a robot of ours
+            info = parse_robot_info(reply.ok.payload.to_bytes())
+        except InputError:
+            continue  # not a robot of ours, or not a sane one
         if str(reply.ok.key_expr) != robot_keys(info.robot).info:
             continue  # a robot answering for another: access control binds keys, not payloads
         found[info.robot] = info

@@ -217,11 +217,8 @@ def link_settings(profile: str = "none", **overrides: float | None) -> LinkSetti
 
 
 def parse_link_change(data: bytes) -> LinkChange:
-    """Decode a link change sent to ``tendril/<robot>/link``; InputError says what is wrong."""
-    try:
-        return LinkChange.model_validate_json(data)
-    except ValidationError as exc:
-        raise InputError(f"bad link change: {describe_briefly(exc)}") from None
+    """Decode a link change sent to ``tendril/<robot>/link`` (a command's size at most); InputError says why not."""
+    return parse_bounded(LinkChange, data, MAX_COMMAND_BYTES, "link change")
 
 
 class LinkStats(_Message):
@@ -372,24 +369,24 @@ class RunStatus(_Message):
 
 def parse_train_job(data: bytes) -> TrainJob:
     """Decode a job; InputError says what is wrong."""
-    return _parse_bounded(TrainJob, data, MAX_JOB_BYTES, "training job")
+    return parse_bounded(TrainJob, data, MAX_JOB_BYTES, "training job")
 
 
 def parse_job_accepted(data: bytes) -> JobAccepted:
     """Decode a learner's acknowledgement; InputError says what is wrong."""
-    return _parse_bounded(JobAccepted, data, MAX_STATUS_BYTES, "job acknowledgement")
+    return parse_bounded(JobAccepted, data, MAX_STATUS_BYTES, "job acknowledgement")
 
 
 def parse_run_status(data: bytes) -> RunStatus:
     """Decode a run status; InputError says what is wrong."""
-    return _parse_bounded(RunStatus, data, MAX_STATUS_BYTES, "run status")
+    return parse_bounded(RunStatus, data, MAX_STATUS_BYTES, "run status")
 
 
 Message = TypeVar("Message", bound=_Message)
 
 
-def _parse_bounded(model: type[Message], data: bytes, max_bytes: int, what: str) -> Message:
-    # the size first: a huge payload is refused before the parser sees it
+def parse_bounded(model: type[Message], data: bytes, max_bytes: int, what: str) -> Message:
+    """``data`` as a ``model`` message, its size checked before the parser sees it; InputError says why not."""
     if len(data) > max_bytes:
         raise InputError(f"bad {what}: {len(data)} bytes, more than the {max_bytes} allowed")
     try:

@@ -52,6 +52,27 @@ def test_a_robot_answering_as_another_is_not_believed(session):
     assert [(i.robot, i.version) for i in found] == [("victim", "real")]
 
 
+def test_an_oversized_info_answer_is_refused_before_it_is_parsed(session):
+    from tendril.errors import InputError
+    from tendril.robot_client import MAX_INFO_BYTES, parse_robot_info
+    from tendril.wire import parse_link_change
+
+    huge = info("victim", "real")[:-1] + b" " * MAX_INFO_BYTES + b"}"  # valid JSON, only too big
+    with pytest.raises(InputError, match="robot info: .* bytes, more than"):
+        parse_robot_info(huge)
+    with pytest.raises(InputError, match="link change: .* bytes, more than"):
+        parse_link_change(b'{"loss": 0.1' + b" " * 5000 + b"}")
+    queryables = [serve(session, "victim", info("victim", "real")), serve(session, "bloated", huge)]
+    try:
+        deadline = time.monotonic() + 10
+        while not (found := discover_robots(session, timeout_s=0.5)) and time.monotonic() < deadline:
+            pass
+    finally:
+        for queryable in queryables:
+            queryable.undeclare()
+    assert [i.robot for i in found] == ["victim"]
+
+
 def test_a_camera_picture_is_checked_from_its_header_before_it_is_decoded():
     import cv2
     import numpy as np
