@@ -36,7 +36,7 @@ def train(
     """Train a search policy against running robot services (`tendril sim`)."""
     from rich.console import Console
 
-    from tendril.experiments.cli import progress_bar
+    from tendril.console import progress_bar
     from tendril.files import load_scenario, write_json
     from tendril.policy_file import PolicyFile
     from tendril.settings import load_settings

@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 
 from tendril.core.features import FeatureMemory
+from tendril.core.qac import default_start
 from tendril.core.scenario import Scenario
 from tendril.errors import InputError
 from tendril.policy_file import PolicyFile, Provenance, build_policy_file, utc_now
-from tendril.robot_client import NoReply, RobotClient, discover_robots
+from tendril.robot_client import check_robots, serving_robots
 from tendril.wire import LinkSettings
 
 from .run import RemoteRun, RunConfig
@@ -22,43 +23,8 @@ log = logging.getLogger("tendril.learner")
 DEFAULT_RUNS_DIR = Path(".tendril") / "runs"
 
 
-def default_start(seed: int, execution: int, n_states: int) -> int:
-    """A start state drawn from (seed, execution) alone, apart from the action stream."""
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, execution, 1])))
-    return int(rng.integers(n_states))
-
-
 def new_run_id() -> str:
     return f"run-{uuid.uuid4().hex[:12]}"
-
-
-def serving_robots(session, scenario: Scenario) -> list[str]:
-    """The ids of the robots that serve this scenario's lattice (a run that names none uses them all)."""
-    want = scenario.lattice().describe()
-    robots = [info.robot for info in discover_robots(session) if info.lattice == want]
-    if not robots:
-        raise InputError(f"no robot serving scenario {scenario.name!r} answers on tendril/*/info")
-    return robots
-
-
-def check_robots(session, robots: list[str], scenario: Scenario, timeout_s: float = 10.0) -> LinkSettings:
-    """Ask every robot who it is; refuse robots with another lattice. Returns the first robot's link."""
-    want = scenario.lattice().describe()
-    link = None
-    for robot in robots:
-        client = RobotClient(session, robot)
-        try:
-            info = client.info(timeout_s=timeout_s)
-        except NoReply:
-            raise InputError(f"robot {robot!r} does not answer on its info key; is `tendril sim --robot {robot}` "
-                             "running and connected to the same router?") from None
-        finally:
-            client.close()
-        if info.lattice != want:
-            raise InputError(f"robot {robot!r} serves scenario {info.scenario.name!r}, whose lattice differs "
-                             f"from scenario {scenario.name!r}'s")
-        link = link or info.link
-    return link
 
 
 def train(session, scenario: Scenario, robots: list[str], *, iterations: int, seed: int, executions: int = 1,

@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.features import FeatureMemory
-from .core.lattice import Lattice
-from .core.policy import sample_action
-from .core.qac import state_policy
-from .core.rewards import sees_goal
+from tendril.core.features import FeatureMemory
+from tendril.core.lattice import Lattice
+from tendril.core.policy import sample_action
+from tendril.core.qac import state_policy
+from tendril.core.rewards import sees_goal
 
 Step = Callable[[int], tuple[int, bool, float, float]]
 

@@ -12,8 +12,8 @@ from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
 
-from .core.feature_table import FeatureTable
-from .core.scenario import Scenario
+from tendril.core.feature_table import FeatureTable
+from tendril.core.scenario import Scenario
 from .errors import InputError
 
 Model = TypeVar("Model", bound=BaseModel)

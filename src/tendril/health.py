@@ -77,7 +77,7 @@ def api(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1)) -> None:
     """The gateway on this host (TENDRIL_API_PORT) answers GET /health with status ok."""
     import httpx
 
-    from .api.settings import load_api_settings
+    from tendril.api.settings import load_api_settings
 
     port = load_api_settings().api_port
     try:

@@ -22,9 +22,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from . import __version__
-from .core.features import FeatureMemory
-from .core.qac import policy_table
-from .core.scenario import Scenario
+from tendril.core.features import FeatureMemory
+from tendril.core.qac import policy_table
+from tendril.core.scenario import Scenario
 from .wire import check_robot_id
 
 FORMAT = "tendril.policy/1"

@@ -22,6 +22,7 @@ import numpy as np
 import zenoh
 from pydantic import ValidationError
 
+from tendril.core.scenario import Scenario
 from .errors import InputError
 from .link import Scheduler
 from .wire import (
@@ -236,6 +237,35 @@ def discover_robots(session: zenoh.Session, timeout_s: float = 2.0) -> list[Robo
             continue  # a robot answering for another: access control binds keys, not payloads
         found[info.robot] = info
     return [found[k] for k in sorted(found)]
+
+
+def serving_robots(session, scenario: Scenario) -> list[str]:
+    """The ids of the robots that serve this scenario's lattice (a run that names none uses them all)."""
+    want = scenario.lattice().describe()
+    robots = [info.robot for info in discover_robots(session) if info.lattice == want]
+    if not robots:
+        raise InputError(f"no robot serving scenario {scenario.name!r} answers on tendril/*/info")
+    return robots
+
+
+def check_robots(session, robots: list[str], scenario: Scenario, timeout_s: float = 10.0) -> LinkSettings:
+    """Ask every robot who it is; refuse robots with another lattice. Returns the first robot's link."""
+    want = scenario.lattice().describe()
+    link = None
+    for robot in robots:
+        client = RobotClient(session, robot)
+        try:
+            info = client.info(timeout_s=timeout_s)
+        except NoReply:
+            raise InputError(f"robot {robot!r} does not answer on its info key; is `tendril sim --robot {robot}` "
+                             "running and connected to the same router?") from None
+        finally:
+            client.close()
+        if info.lattice != want:
+            raise InputError(f"robot {robot!r} serves scenario {info.scenario.name!r}, whose lattice differs "
+                             f"from scenario {scenario.name!r}'s")
+        link = link or info.link
+    return link
 
 
 def _read_meta(data: bytes) -> ReplyMeta | ErrorReply | None:

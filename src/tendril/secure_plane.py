@@ -16,9 +16,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from .security.bundle import (CA_FOLDER, CONFIG_NAME, GATEWAY_ID, OBSERVER_ID, OPERATOR_ID, ROUTER_ID, deployment,
+from tendril.security.bundle import (CA_FOLDER, CONFIG_NAME, GATEWAY_ID, OBSERVER_ID, OPERATOR_ID, ROUTER_ID, deployment,
                               folder_of)
-from .security.certs import Identity, identity_files
+from tendril.security.certs import Identity, identity_files
 
 __all__ = ["GATEWAY_ID", "OBSERVER_ID", "OPERATOR_ID", "ROUTER_ID", "SecurePlane", "secure_plane"]
 

@@ -58,7 +58,7 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
         router_port: int, port: int, data: Path, insecure: bool) -> None:
     import httpx
 
-    from .experiments.report import print_beside_paper
+    from tendril.experiments.report import print_beside_paper
     from .processes import SIM_READY, ProcessGroup, start_router, start_sim, tendril_command
     from .wire import LINK_PROFILES
 
@@ -210,7 +210,7 @@ def _get(client, path: str) -> dict:
 
 
 def _follow_run(client, run_id: str, console: Console, stop, group) -> int:
-    from .experiments.cli import progress_bar
+    from tendril.console import progress_bar
 
     with progress_bar(console) as bar:
         task = bar.add_task(f"training run {run_id} through the gateway", total=None)

@@ -16,7 +16,7 @@ from typing import Annotated, Literal, TypeVar
 from pydantic import (AfterValidator, BaseModel, ConfigDict, Discriminator, Field, StrictInt, StrictStr, Tag,
                       ValidationError, model_validator)
 
-from .core.scenario import Scenario
+from tendril.core.scenario import Scenario
 from .errors import InputError
 from .files import builtin_scenarios
 

@@ -6,7 +6,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from api_helpers import TrainingDispatcher, api_settings, train_policy
+from tests.helpers.gateway import TrainingDispatcher, api_settings, train_policy
 from fastapi.testclient import TestClient
 from tendril.api.app import create_app
 from tendril.api.settings import ApiSettings

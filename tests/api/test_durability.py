@@ -20,7 +20,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from api_helpers import AUTH, free_port, gateway_process, train_policy
+from tests.helpers.gateway import AUTH, free_port, gateway_process, train_policy
 
 SYNCED_UPLOADS = 12
 # "<pid> <unix time> fdatasync(<fd></path/of/the/file>) = 0", as strace -f -ttt -y writes it

@@ -3,7 +3,7 @@
 import hashlib
 import json
 
-from api_helpers import AUTH, train_policy
+from tests.helpers.gateway import AUTH, train_policy
 
 
 def upload(client, policy_or_json, expected=201):

@@ -4,7 +4,7 @@ import json
 import time
 
 import pytest
-from api_helpers import AUTH, api_settings, train_policy
+from tests.helpers.gateway import AUTH, api_settings, train_policy
 from fastapi.testclient import TestClient
 from tendril.api.app import create_app
 from tendril.api.schemas import RunRequest

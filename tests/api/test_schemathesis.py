@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import schemathesis
-from api_helpers import AUTH, TrainingDispatcher, api_settings, train_policy
+from tests.helpers.gateway import AUTH, TrainingDispatcher, api_settings, train_policy
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error
 from schemathesis.python.asgi import get_client

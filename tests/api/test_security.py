@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from api_helpers import AUTH, TOKEN
+from tests.helpers.gateway import AUTH, TOKEN
 from tendril.api.settings import load_api_settings
 
 from tendril.errors import InputError

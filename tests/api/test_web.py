@@ -8,7 +8,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from api_helpers import AUTH, free_port, gateway_process, train_policy
+from tests.helpers.gateway import AUTH, free_port, gateway_process, train_policy
 from playwright.sync_api import sync_playwright
 
 from tendril.core.lattice import OFF_LATTICE

@@ -16,7 +16,7 @@ import time
 
 import httpx
 import pytest
-from compose_model import DEPLOY, LocalMapping, command_argv, healthcheck_argv, load_compose, local_argv
+from tests.helpers.compose import DEPLOY, LocalMapping, command_argv, healthcheck_argv, load_compose, local_argv
 
 from tendril.processes import ProcessGroup, free_port, tendril_command
 from tendril.settings import hostname_robot_id

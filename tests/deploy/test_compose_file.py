@@ -11,7 +11,7 @@ import re
 
 import jsonschema
 import pytest
-from compose_model import (
+from tests.helpers.compose import (
     COMPOSE_FILE,
     DEPLOY,
     ENV_EXAMPLE,

@@ -17,7 +17,7 @@ from urllib.parse import urlsplit
 
 import pytest
 import zenoh
-from compose_model import (
+from tests.helpers.compose import (
     DOCKERFILE,
     DOCKERIGNORE,
     REPO,

@@ -8,7 +8,7 @@ import numpy as np
 
 from tendril.policy_file import PolicyFile
 from tendril.processes import ProcessGroup, start_sim, tendril_command
-from learner_helpers import train_policy
+from tests.helpers.learner import train_policy
 
 ITERATIONS = 1500
 

@@ -16,7 +16,7 @@ from urllib.parse import unquote
 import httpx
 import numpy as np
 import pytest
-from api.api_helpers import AUTH, api_settings, free_port, gateway_process, train_policy
+from tests.helpers.gateway import AUTH, api_settings, free_port, gateway_process, train_policy
 from fastapi.testclient import TestClient
 from tendril.api.app import create_app
 from tendril.api.errors import MAX_LISTED_ERRORS

@@ -9,10 +9,10 @@ from starlette.concurrency import run_in_threadpool
 
 from tendril.policy_file import PolicyFile
 
-from ..auth import require_read, require_write
-from ..deps import registry, stored_policy
-from ..errors import ERROR_RESPONSES
-from ..schemas import (
+from tendril.api.auth import require_read, require_write
+from tendril.api.deps import registry, stored_policy
+from tendril.api.errors import ERROR_RESPONSES
+from tendril.api.schemas import (
     Alias,
     AliasList,
     AliasName,
@@ -20,7 +20,7 @@ from ..schemas import (
     PolicyDetail,
     ScenarioName,
 )
-from ..storage import Registry
+from tendril.api.storage import Registry
 from .policies import detail_response
 
 router = APIRouter(tags=["aliases"], responses=ERROR_RESPONSES)

@@ -8,10 +8,10 @@ from fastapi import APIRouter, Depends
 
 from tendril import __version__
 
-from ..deps import registry, settings
-from ..schemas import Health
-from ..settings import ApiSettings
-from ..storage import Registry
+from tendril.api.deps import registry, settings
+from tendril.api.schemas import Health
+from tendril.api.settings import ApiSettings
+from tendril.api.storage import Registry
 
 router = APIRouter(tags=["health"])
 

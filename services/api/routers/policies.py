@@ -11,10 +11,10 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response, status
 
 from tendril.policy_file import ActionTable, PolicyFile, history_iterations
 
-from ..auth import require_read, require_upload, require_write
-from ..deps import policy_labels, registry, stored_policy
-from ..errors import ERROR_RESPONSES, body_as
-from ..schemas import (
+from tendril.api.auth import require_read, require_upload, require_write
+from tendril.api.deps import policy_labels, registry, stored_policy
+from tendril.api.errors import ERROR_RESPONSES, body_as
+from tendril.api.schemas import (
     MAX_ID,
     PolicyCreated,
     PolicyDetail,
@@ -27,8 +27,8 @@ from ..schemas import (
     TagsRequest,
     ThetaHistory,
 )
-from ..storage import PolicyMeta, Registry
-from ..views import detail_bytes, download_filename, summary
+from tendril.api.storage import PolicyMeta, Registry
+from tendril.api.views import detail_bytes, download_filename, summary
 
 router = APIRouter(tags=["policies"], responses=ERROR_RESPONSES)
 IdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="the policy's numeric id")]

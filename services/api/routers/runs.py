@@ -7,13 +7,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, status
 
-from ..auth import require_read, require_write
-from ..deps import dispatcher, optional_dispatcher, registry
-from ..dispatch import RunDispatcher
-from ..errors import ERROR_RESPONSES
-from ..schemas import Run, RunList, RunRequest, RunStatus, ScenarioName
-from ..storage import NotFound, Registry
-from ..views import run_view
+from tendril.api.auth import require_read, require_write
+from tendril.api.deps import dispatcher, optional_dispatcher, registry
+from tendril.api.dispatch import RunDispatcher
+from tendril.api.errors import ERROR_RESPONSES
+from tendril.api.schemas import Run, RunList, RunRequest, RunStatus, ScenarioName
+from tendril.api.storage import NotFound, Registry
+from tendril.api.views import run_view
 
 router = APIRouter(tags=["runs"], responses=ERROR_RESPONSES)
 log = logging.getLogger("tendril.api")

@@ -11,11 +11,11 @@ from fastapi.responses import HTMLResponse, JSONResponse
 
 from tendril.policy_file import PolicyFile
 
-from ..auth import require_read
-from ..deps import registry
-from ..pages import policy_list, policy_page
-from ..schemas import MAX_ID, RobotId, ScenarioName, TagName
-from ..storage import Registry
+from tendril.api.auth import require_read
+from tendril.api.deps import registry
+from tendril.api.pages import policy_list, policy_page
+from tendril.api.schemas import MAX_ID, RobotId, ScenarioName, TagName
+from tendril.api.storage import Registry
 
 router = APIRouter(include_in_schema=False, dependencies=[Depends(require_read)], default_response_class=HTMLResponse)
 PAGE_SIZE = 200

@@ -34,6 +34,12 @@ def execution_rng(seed: int, execution: int = 0) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, execution])))
 
 
+def default_start(seed: int, execution: int, n_states: int) -> int:
+    """A start state drawn from (seed, execution) alone, apart from the action stream."""
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, execution, 1])))
+    return int(rng.integers(n_states))
+
+
 @dataclass
 class Convergence:
     """Sec. III.C's optional exit: stop once the policy has not changed for ``patience`` iterations."""

@@ -8,16 +8,11 @@ from pathlib import Path
 import numpy as np
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from ..errors import InputError
-from ..files import load_feature_table, load_scenario, write_json
-from ..options import zenoh_config_option
-
-
-def progress_bar(console: Console) -> Progress:
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=console, transient=False)
+from tendril.console import progress_bar
+from tendril.errors import InputError
+from tendril.files import load_feature_table, load_scenario, write_json
+from tendril.options import zenoh_config_option
 
 
 def planar(
@@ -58,7 +53,7 @@ def planar(
         result = TableResult(lattice, mean_policy_percent(lattice, records_policies(sc, records)), final, history, seed)
         _write_table(out, result, lattice, console, print_beside_paper)
         return
-    from ..core.feature_table import FeatureTableEnv
+    from tendril.core.feature_table import FeatureTableEnv
     from .table_protocol import run_table_protocol
 
     table = load_feature_table(features)
@@ -92,7 +87,7 @@ def random_start_runs(scenario: str, seed: int, runs: int, iterations: int | Non
                       connect: str | None, robot: list[str] | None):
     """(scenario, iterations, start states drawn from the seed, robot ids: the given ones with --connect,
     else one to start per run)."""
-    from ..learner.train import default_start
+    from tendril.core.qac import default_start
 
     sc = load_scenario(scenario)
     starts = [default_start(seed, k, sc.lattice().n_states) for k in range(runs)]
@@ -184,10 +179,10 @@ def obstacles(
     scenario: list[str] = typer.Option(None, "--scenario", help="obstacle scenarios (default: the four shipped)"),
 ) -> None:
     """Virtual and physical obstacles: the learned policy avoids blocked moves and still finds the goal."""
-    from ..core.feature_table import FeatureTableEnv
-    from ..learner.train import default_start
-    from ..robot_sim.scene import TendrilScene
-    from ..robot_sim.snapshot import feature_table, state_images
+    from tendril.core.feature_table import FeatureTableEnv
+    from tendril.core.qac import default_start
+    from tendril.robot_sim.scene import TendrilScene
+    from tendril.robot_sim.snapshot import feature_table, state_images
     from .obstacles import OBSTACLE_SCENARIOS, obstacle_report, run_policy
     from .pipeline import pipeline_session, records_memories, records_theta, run_remote
 
@@ -222,7 +217,8 @@ def reuse(
     patience: int = typer.Option(100, "--patience", min=1, help="(b): iterations without policy change to stop"),
 ) -> None:
     """Policy reuse: (a) steps to the goal, stored vs untrained; (b) after the goal moved, warm vs cold start."""
-    from ..learner.train import default_start, train
+    from tendril.core.qac import default_start
+    from tendril.learner.train import train
     from .pipeline import pipeline_session, run_remote
     from .reuse import deployment_steps, spread
 

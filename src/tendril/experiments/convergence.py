@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..core.scenario import Scenario  # noqa: E402
+from tendril.core.scenario import Scenario  # noqa: E402
 
 THETA_LABELS = (r"$\theta_1$ ($\Delta I_{avg}$)", r"$\theta_2$ ($\Delta S_{obj}$)", r"$\theta_3$ ($B$)")
 SWEEPS = {

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.feature_table import FeatureTableEnv
-from ..core.features import FeatureMemory
-from ..core.lattice import OFF_LATTICE
-from ..core.policy import sample_action
-from ..core.qac import policy_table
-from ..policy_file import merged_memory
+from tendril.core.feature_table import FeatureTableEnv
+from tendril.core.features import FeatureMemory
+from tendril.core.lattice import OFF_LATTICE
+from tendril.core.policy import sample_action
+from tendril.core.qac import policy_table
+from tendril.policy_file import merged_memory
 
 OBSTACLE_SCENARIOS = ("planar-virtual", "planar-obstacle", "spatial-virtual", "spatial-obstacle")
 

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.features import FeatureMemory
-from ..core.qac import policy_table
-from ..core.scenario import Scenario
-from ..processes import ProcessGroup, free_port, start_router, start_sim
-from ..zenoh_config import open_session
+from tendril.core.features import FeatureMemory
+from tendril.core.qac import policy_table
+from tendril.core.scenario import Scenario
+from tendril.processes import ProcessGroup, free_port, start_router, start_sim
+from tendril.zenoh_config import open_session
 
 
 @contextlib.contextmanager
@@ -47,8 +47,8 @@ def run_remote(session, scenario: Scenario, robots: list[str], starts: list[int]
                run_id: str, runs_dir: Path | None = None, theta0=None, patience: int | None = None,
                progress: Callable[[int, int], None] | None = None) -> list[dict]:
     """Executions ``k`` (start ``starts[k]``, stream (seed, k)) over the robots; their final records."""
-    from ..learner.run import RemoteRun, RunConfig
-    from ..learner.train import check_robots
+    from tendril.learner.run import RemoteRun, RunConfig
+    from tendril.robot_client import check_robots
 
     link = check_robots(session, robots, scenario)
     config = RunConfig(run_id=run_id, scenario=scenario, seed=seed, iterations=iterations, starts=starts,

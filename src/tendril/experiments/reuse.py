@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..policy_file import PolicyFile
+from tendril.policy_file import PolicyFile
 
 
 def spread(values) -> dict:
@@ -24,7 +24,7 @@ def spread(values) -> dict:
 def deployment_steps(session, robot: str, policy: PolicyFile, starts: list[int], seed: int, untrained: bool,
                      max_steps: int = 300) -> list[dict]:
     """One episode per start on ``robot``; the untrained policy has theta 0 and an empty memory."""
-    from ..learner.deploy import deploy_on_robot
+    from tendril.learner.deploy import deploy_on_robot
 
     if untrained:
         policy = policy.model_copy(update={"theta": (0.0, 0.0, 0.0), "memory": policy.memory.model_copy(

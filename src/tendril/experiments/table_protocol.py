@@ -14,9 +14,9 @@ from importlib import resources
 
 import numpy as np
 
-from ..core.lattice import Lattice
-from ..core.scenario import Learning
-from ..core.vectorized import VectorResult, train_vectorized
+from tendril.core.lattice import Lattice
+from tendril.core.scenario import Learning
+from tendril.core.vectorized import VectorResult, train_vectorized
 
 RUNS_PER_STATE = 10
 

@@ -47,8 +47,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any, NamedTuple
 
-from ..errors import InputError
-from ..wire import KEY_ROOT
+from tendril.errors import InputError
+from tendril.wire import KEY_ROOT
 from .certs import ROLES, Identity, parse_common_name
 
 INGRESS, EGRESS = "ingress", "egress"

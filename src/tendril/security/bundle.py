@@ -17,8 +17,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from ..errors import InputError
-from ..zenoh_config import merge, read_config_file
+from tendril.errors import InputError
+from tendril.zenoh_config import merge, read_config_file
 from .acl import router_access_control
 from .certs import (
     CA_CERT,

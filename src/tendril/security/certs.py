@@ -37,8 +37,8 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from ..errors import InputError
-from ..wire import check_robot_id
+from tendril.errors import InputError
+from tendril.wire import check_robot_id
 
 ROLES = ("router", "robot", "learner", "gateway", "operator", "observer")
 CA_CERT = "ca.crt"

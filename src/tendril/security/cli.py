@@ -88,8 +88,8 @@ def config(
         "--files-at", help="where the process reading the file sees --dir, e.g. a container's /certs")] = None,
 ) -> None:
     """Write a Zenoh file with this identity's TLS block: listening for a router, connecting otherwise."""
-    from ..errors import InputError
-    from ..zenoh_config import merge
+    from tendril.errors import InputError
+    from tendril.zenoh_config import merge
     from .acl import router_access_control
     from .certs import identities, parse_common_name, tls_config, verify, write_zenoh_config
 

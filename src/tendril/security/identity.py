@@ -14,8 +14,8 @@ from typing import Any
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
-from ..errors import InputError
-from ..zenoh_config import tls_section
+from tendril.errors import InputError
+from tendril.zenoh_config import tls_section
 from .certs import FLEET, parse_common_name
 
 

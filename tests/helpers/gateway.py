@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -24,6 +23,7 @@ from tendril.core.features import FeatureMemory
 from tendril.core.vectorized import train_vectorized
 from tendril.files import load_feature_table, load_scenario
 from tendril.policy_file import PolicyFile, Provenance, build_policy_file
+from tendril.processes import free_port  # noqa: F401  (tests import it from here)
 
 TOKEN = "s3cret-test-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -123,10 +123,6 @@ def api_settings(tmp_path: Path, **overrides) -> ApiSettings:
     return ApiSettings(**{"db": tmp_path / "registry.db", "api_token": TOKEN, **overrides})
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 @contextmanager

@@ -3,7 +3,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-FEATURES = Path(__file__).parents[1] / "scenarios" / "features" / "planar-paper.json"
+FEATURES = Path(__file__).parents[2] / "scenarios" / "features" / "planar-paper.json"
 
 
 def test_experiment_planar_writes_table_and_theta(tmp_path):

@@ -1,0 +1,1 @@
+"""Shared test helpers: gateway processes, training runs, the compose model."""
