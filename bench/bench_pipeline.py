@@ -24,8 +24,8 @@ from tendril.experiments.pipeline import pipeline_session, run_remote
 from tendril.experiments.table_protocol import protocol_starts
 from tendril.files import load_scenario
 from tendril.learner.remote import retransmit_after
+from tendril.link import LINK_PROFILES
 from tendril.robot_client import RobotClient
-from tendril.wire import LINK_PROFILES
 
 
 def protocol(robots: int) -> None:

@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from tendril.files import load_scenario
-from tendril.link import Link, Scheduler, favour_latency, seeded_rng
+from tendril.link import LINK_PROFILES, Link, LinkSettings, Scheduler, favour_latency, seeded_rng
 from tendril.robot_client import RobotClient
 from tendril.robot_sim.commands import CommandHandler
 from tendril.robot_sim.scene import TendrilScene
-from tendril.wire import LINK_PROFILES, Command, LinkSettings
+from tendril.wire import Command
 from tendril.zenoh_config import open_session
 
 TENDRIL = Path(sys.executable).parent / "tendril"
@@ -95,7 +95,7 @@ def bench_robot_side(steps: int) -> None:
     """What one command costs the robot itself, rendering every picture afresh (no image cache)."""
     scenario = load_scenario("planar")
     with TendrilScene(scenario, cache_images=False) as scene:
-        handler = CommandHandler(scene, scenario)
+        handler = CommandHandler(scene)
         handler.handle(Command(run="bench", seq=0, op="reset", state=STRAIGHT).to_json())
         times = []
         for seq in range(1, steps + 1):

@@ -7,10 +7,10 @@ from typing import Annotated
 
 import typer
 
-from tendril.options import zenoh_config_option
+from tendril.options import ZenohConfig
 
 
-def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+def register(app: typer.Typer) -> None:
     app.command(help="Serve the policy registry (REST API and web page) until SIGINT or SIGTERM.")(api)
 
 
@@ -18,7 +18,7 @@ def api(
     host: Annotated[str | None, typer.Option(help="address to listen on; default TENDRIL_API_HOST, 127.0.0.1")] = None,
     port: Annotated[int | None, typer.Option(help="port; default TENDRIL_API_PORT or 8000")] = None,
     connect: Annotated[str | None, typer.Option(help="Zenoh router for training runs; default TENDRIL_ROUTER_ENDPOINT")] = None,
-    zenoh_config: Path | None = zenoh_config_option(),
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     import uvicorn
 

@@ -12,6 +12,8 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ValidationError
 from starlette.exceptions import HTTPException
 
+from tendril.errors import describe_problems
+
 from .schemas import Error
 from .storage import Conflict, NotFound
 
@@ -34,12 +36,6 @@ MAX_LISTED_ERRORS = 50
 
 def error(status: int, detail: str, errors: list[str] | None = None, headers: dict | None = None) -> JSONResponse:
     return JSONResponse({"detail": detail, "errors": errors or []}, status_code=status, headers=headers)
-
-
-def describe(err: dict) -> str:
-    where = ".".join(str(part) for part in err.get("loc", ())) or "request"
-    reason = err.get("ctx", {}).get("error") if err.get("type") == "json_invalid" else None
-    return f"{where}: {err.get('msg', 'invalid')}" + (f" ({reason})" if reason else "")
 
 
 def is_json(content_type: str) -> bool:
@@ -88,9 +84,7 @@ def install_error_handlers(app: FastAPI) -> None:
             return error(415, f"send the body as JSON with 'Content-Type: application/json' (got {content_type!r})")
         found = exc.errors()
         # a hostile body can hold a million wrong values: name the first few, count the rest
-        problems = [describe(e) for e in found[:MAX_LISTED_ERRORS]]
-        if len(found) > MAX_LISTED_ERRORS:
-            problems.append(f"... and {len(found) - MAX_LISTED_ERRORS} more")
+        problems = describe_problems(found, MAX_LISTED_ERRORS, default_where="request")
         return error(422, "the request is invalid: " + "; ".join(problems[:3]) + (" ..." if len(found) > 3 else ""),
                      problems)
 

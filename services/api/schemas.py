@@ -5,17 +5,16 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
 
 from tendril.files import builtin_scenarios
 from tendril.policy_file import PolicyFile
-from tendril.wire import LINK_PROFILES, MAX_RUN_STEPS, ROBOT_ID_PATTERN, check_run_steps
+from tendril.wire import BoundedRun, RobotId, RunFields
 
 # Aliases start with a letter so that no alias can be mistaken for a numeric id.
 AliasName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z][A-Za-z0-9_.-]{0,63}$")]
 ScenarioName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9_.-]{1,200}$")]
 TagName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.:=/-]{0,99}$")]
-RobotId = Annotated[str, StringConstraints(pattern=ROBOT_ID_PATTERN.pattern)]
 MAX_ID = 2**63 - 1  # SQLite integers are signed 64-bit
 PolicyId = Annotated[int, Field(ge=1, le=MAX_ID)]
 RESERVED_ALIASES = ("latest",)  # kept by the registry itself
@@ -96,19 +95,14 @@ class AliasList(ApiModel):
     aliases: list[Alias]
 
 
-class RunSpec(ApiModel):
-    """What a run asks a learner for, as stored with the run. By the time a dispatcher sees it,
-    warm_start is a policy id."""
+class RunSpec(ApiModel, RunFields):
+    """What a run asks a learner for, as stored with the run: the run's fields (tendril.wire.RunFields,
+    which the learner's TrainJob shares), its scenario by name and a warm start. By the time a
+    dispatcher sees it, warm_start is a policy id."""
 
     scenario: str = Field(description="a built-in scenario", json_schema_extra={"enum": builtin_scenarios()})
-    robots: list[RobotId] = Field(default_factory=list, max_length=64,
-                                  description="robot ids; empty: every robot that serves the scenario")
-    iterations: int = Field(ge=1, le=10_000_000)
-    seed: int = Field(0, ge=0, le=2**63 - 1)
-    executions: int = Field(1, ge=1, le=10_000, description=f"iterations x executions at most {MAX_RUN_STEPS}")
     warm_start: PolicyId | AliasName | None = Field(
         None, description="start from this policy's theta: a policy id, or an alias in this run's scenario")
-    link_profile: str = "none"
 
     @field_validator("scenario")
     @classmethod
@@ -118,29 +112,10 @@ class RunSpec(ApiModel):
             raise ValueError(f"unknown scenario {name!r}; a run needs a built-in one: {', '.join(known)}")
         return name
 
-    @field_validator("robots")
-    @classmethod
-    def _distinct(cls, robots: list[str]) -> list[str]:
-        if len(set(robots)) != len(robots):
-            raise ValueError("robot ids must be distinct")
-        return robots
 
-    @field_validator("link_profile")
-    @classmethod
-    def _known_profile(cls, profile: str) -> str:
-        if profile not in LINK_PROFILES:
-            raise ValueError(f"unknown link profile {profile!r}; known: {', '.join(LINK_PROFILES)}")
-        return profile
-
-
-class RunRequest(RunSpec):
-    """The body of POST /runs: a RunSpec of at most MAX_RUN_STEPS iterations x executions (tendril.wire),
-    the learner's bound too. Runs stored before the bound read back as RunSpec, as they were asked."""
-
-    @model_validator(mode="after")
-    def _bounded_work(self) -> RunRequest:
-        check_run_steps(self.iterations, self.executions)
-        return self
+class RunRequest(RunSpec, BoundedRun):
+    """The body of POST /runs: a RunSpec of at most MAX_RUN_STEPS iterations x executions (tendril.wire.BoundedRun,
+    the learner's bound too). Runs stored before the bound read back as RunSpec, as they were asked."""
 
 
 class Progress(ApiModel):

@@ -12,7 +12,7 @@ from typing import Any
 from pydantic import Field, SecretStr, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from tendril.errors import InputError
+from tendril.errors import InputError, problem_lines
 
 MIB = 1024 * 1024
 SQLITE_URL_PREFIX = "sqlite:///"
@@ -69,5 +69,5 @@ def load_api_settings(**flags: Any) -> ApiSettings:
     try:
         return ApiSettings(**{name: value for name, value in flags.items() if value is not None})
     except ValidationError as exc:
-        lines = [f"  - TENDRIL_{'.'.join(map(str, e['loc'])).upper()}: {e['msg']}" for e in exc.errors()]
-        raise InputError("bad API settings (flags or TENDRIL_* environment):\n" + "\n".join(lines)) from None
+        raise InputError("bad API settings (flags or TENDRIL_* environment):"
+                         + problem_lines(exc, name=lambda where: f"TENDRIL_{where.upper()}")) from None

@@ -10,6 +10,13 @@ acknowledged the run. The router's access control lets only learner L put on
 L's key, so neither another learner nor anyone else can finish, fail or cancel
 a run; such statuses are ignored and logged once per run. (Without access
 control, ``--insecure``, the key is only a claim.)
+
+A run that names a ``link_profile`` has it set on its robots (those serving its
+scenario when it names none) before the job goes out, with a link change query
+on each ``tendril/<robot>/link``: learners may not change links, only operators
+and the gateway (docs/security.md); the learner checks that every robot reports
+the profile. A robot that does not answer or refuses fails the run at once, with
+a message naming it, like a run no learner takes.
 """
 
 from __future__ import annotations
@@ -21,7 +28,9 @@ import time
 from pathlib import Path
 
 from tendril.errors import InputError
+from tendril.files import load_builtin_scenario
 from tendril.policy_file import PolicyFile
+from tendril.robot_client import serving_robots, set_link_profile
 from tendril.wire import (
     LEARNER_JOBS_KEY,
     RunStatus,
@@ -61,6 +70,8 @@ class ZenohDispatcher:
 
     def submit(self, run: RunRequest, run_id: str) -> None:
         job = self._job(run, run_id)
+        if run.link_profile is not None:
+            self._set_links(run)
         with self._lock:
             self._held[run_id] = {}
         try:
@@ -87,9 +98,23 @@ class ZenohDispatcher:
         if run.warm_start is not None:
             stored = self.registry.policies.get(int(run.warm_start))
             theta0 = PolicyFile.model_validate_json(stored.body).theta
-        return TrainJob(run_id=run_id, scenario=run.scenario, robots=list(run.robots), iterations=run.iterations,
-                        seed=run.seed, executions=run.executions, theta0=theta0,
+        # the fields the request and the job share (tendril.wire.RunFields) pass as they are, link_profile too
+        return TrainJob(**run.run_fields(), run_id=run_id, scenario=run.scenario, theta0=theta0,
                         warm_start_from=None if run.warm_start is None else str(run.warm_start))
+
+    def _set_links(self, run: RunRequest) -> None:
+        """Set the run's link_profile on its robots, or on those serving its scenario when it names none
+        (the learner finds the same ones). RuntimeError names the robot that did not take it."""
+        robots = list(run.robots)
+        if not robots:
+            try:
+                robots = serving_robots(self.session, load_builtin_scenario(run.scenario))
+            except InputError as exc:
+                raise RuntimeError(f"no robot to set link_profile {run.link_profile!r} on: {exc}") from None
+        try:
+            set_link_profile(self.session, robots, run.link_profile, timeout_s=self.job_timeout_s)
+        except InputError as exc:  # it names the robot and the profile
+            raise RuntimeError(str(exc)) from None
 
     def _hand_over(self, job: TrainJob) -> str:
         """Send the job; the id of the learner that acknowledged it. RuntimeError when none took it."""

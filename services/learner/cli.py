@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import json
 import logging
 from pathlib import Path
@@ -9,7 +11,7 @@ from pathlib import Path
 import typer
 
 from tendril.errors import InputError
-from tendril.options import zenoh_config_option
+from tendril.options import Connect, ZenohConfig
 
 
 def configure_logging(verbose: bool = False) -> None:
@@ -18,20 +20,24 @@ def configure_logging(verbose: bool = False) -> None:
 
 
 def train(
-    robot: list[str] = typer.Option(None, "--robot", help="robot id; repeat for several (default: every robot found)"),
-    scenario: str = typer.Option("planar", "--scenario", help="scenario name or file (the robot's)"),
-    iterations: int = typer.Option(None, "--iterations", min=1, help="iterations per execution (scenario's by default)"),
-    seed: int = typer.Option(0, "--seed"),
-    run: str = typer.Option(None, "--run", help="run id; the same id resumes an interrupted run"),
-    executions: int = typer.Option(1, "--executions", min=1, help="independent executions, spread over the robots"),
-    start_state: list[int] = typer.Option(None, "--start-state", help="0-based start state per execution"),
-    connect: str = typer.Option(None, "--connect", help="Zenoh router endpoint (TENDRIL_ROUTER_ENDPOINT)"),
-    runs_dir: Path = typer.Option(Path(".tendril/runs"), "--runs-dir", help="checkpoints live here"),
-    warm_start: Path = typer.Option(None, "--warm-start", help="start theta from this policy file"),
-    checkpoint_s: float = typer.Option(1.0, "--checkpoint-s", min=0.01, help="seconds between checkpoints"),
-    out: Path = typer.Option(..., "--out", help="write the policy file here (JSON)"),
-    verbose: bool = typer.Option(False, "--verbose", "-v"),
-    zenoh_config: Path = zenoh_config_option(),
+    out: Annotated[Path, typer.Option("--out", help="write the policy file here (JSON)")],
+    robot: Annotated[list[str] | None, typer.Option(
+        "--robot", help="robot id; repeat for several (default: every robot found)")] = None,
+    scenario: Annotated[str, typer.Option("--scenario", help="scenario name or file (the robot's)")] = "planar",
+    iterations: Annotated[int | None, typer.Option(
+        "--iterations", min=1, help="iterations per execution (scenario's by default)")] = None,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    run: Annotated[str | None, typer.Option("--run", help="run id; the same id resumes an interrupted run")] = None,
+    executions: Annotated[int, typer.Option(
+        "--executions", min=1, help="independent executions, spread over the robots")] = 1,
+    start_state: Annotated[list[int] | None, typer.Option(
+        "--start-state", help="0-based start state per execution")] = None,
+    connect: Connect = None,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="checkpoints live here")] = Path(".tendril/runs"),
+    warm_start: Annotated[Path | None, typer.Option("--warm-start", help="start theta from this policy file")] = None,
+    checkpoint_s: Annotated[float, typer.Option("--checkpoint-s", min=0.01, help="seconds between checkpoints")] = 1.0,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Train a search policy against running robot services (`tendril sim`)."""
     from rich.console import Console
@@ -75,11 +81,13 @@ def train(
 
 
 def learner(
-    connect: str = typer.Option(None, "--connect", help="Zenoh router endpoint (TENDRIL_ROUTER_ENDPOINT)"),
-    runs_dir: Path = typer.Option(None, "--runs-dir", help="checkpoints and results (TENDRIL_RUNS_DIR)"),
-    api_url: str = typer.Option(None, "--api-url", help="gateway to upload policies to (TENDRIL_API_URL)"),
-    verbose: bool = typer.Option(False, "--verbose", "-v"),
-    zenoh_config: Path = zenoh_config_option(),
+    connect: Connect = None,
+    runs_dir: Annotated[Path | None, typer.Option(
+        "--runs-dir", help="checkpoints and results (TENDRIL_RUNS_DIR)")] = None,
+    api_url: Annotated[str | None, typer.Option(
+        "--api-url", help="gateway to upload policies to (TENDRIL_API_URL)")] = None,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Serve training jobs sent over Zenoh (by the gateway) until SIGINT or SIGTERM."""
     from tendril.link import favour_latency
@@ -113,15 +121,18 @@ def learner(
 
 
 def deploy(
-    policy: str = typer.Option(..., "--policy", help="policy id, or alias (latest, production, ...)"),
-    robot: str = typer.Option("tendril-1", "--robot"),
-    scenario: str = typer.Option(None, "--scenario", help="for an alias: the scenario (default: the robot's)"),
-    api_url: str = typer.Option(None, "--api-url", help="the gateway (TENDRIL_API_URL, default http://127.0.0.1:8000)"),
-    connect: str = typer.Option(None, "--connect", help="Zenoh router endpoint (TENDRIL_ROUTER_ENDPOINT)"),
-    start_state: int = typer.Option(None, "--start-state", help="0-based; default: where the robot is"),
-    max_steps: int = typer.Option(200, "--max-steps", min=1),
-    seed: int = typer.Option(0, "--seed"),
-    zenoh_config: Path = zenoh_config_option(),
+    policy: Annotated[str, typer.Option("--policy", help="policy id, or alias (latest, production, ...)")],
+    robot: Annotated[str, typer.Option("--robot")] = "tendril-1",
+    scenario: Annotated[str | None, typer.Option(
+        "--scenario", help="for an alias: the scenario (default: the robot's)")] = None,
+    api_url: Annotated[str | None, typer.Option(
+        "--api-url", help="the gateway (TENDRIL_API_URL, default http://127.0.0.1:8000)")] = None,
+    connect: Connect = None,
+    start_state: Annotated[int | None, typer.Option(
+        "--start-state", help="0-based; default: where the robot is")] = None,
+    max_steps: Annotated[int, typer.Option("--max-steps", min=1)] = 200,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Fetch a stored policy and run it on a robot until a state that sees the goal."""
     from tendril.robot_client import RobotClient
@@ -153,7 +164,7 @@ def deploy(
         raise typer.Exit(1)
 
 
-def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+def register(app: typer.Typer) -> None:
     app.command("train")(train)
     app.command("deploy")(deploy)
     app.command("learner")(learner)

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import httpx
 import numpy as np
 
 from tendril.deployment import Episode, follow_policy
 from tendril.errors import InputError
+from tendril.gateway_client import GatewayClient, GatewayError
 from tendril.policy_file import PolicyFile
 from tendril.robot_client import RobotClient
 
@@ -15,16 +15,11 @@ from .remote import png_features, retransmit_after
 
 def fetch_policy(api_url: str, policy: str, scenario: str, token: str | None = None) -> PolicyFile:
     """A policy by numeric id, or by alias (``latest``, ``production``, a tag of yours) in ``scenario``."""
-    path = f"/policies/{policy}/download" if policy.isdigit() else f"/deployments/{scenario}/{policy}"
-    headers = {"Authorization": f"Bearer {token}"} if token else {}
-    try:
-        response = httpx.get(f"{api_url.rstrip('/')}{path}", headers=headers, timeout=30)
-    except httpx.HTTPError as exc:
-        raise InputError(f"cannot reach the gateway at {api_url}: {exc}") from None
-    if response.status_code != 200:
-        raise InputError(f"the gateway has no policy {policy!r} for scenario {scenario!r}: "
-                         f"{response.status_code} {response.text[:200]}")
-    return PolicyFile.model_validate_json(response.content)
+    with GatewayClient(api_url, token, timeout_s=30, attempts=3) as gateway:
+        try:
+            return gateway.fetch_policy(policy, scenario)
+        except GatewayError as exc:  # the user's to act on: printed, no traceback
+            raise InputError(str(exc)) from None
 
 
 def deploy_on_robot(session, robot: str, policy: PolicyFile, seed: int = 0, max_steps: int = 200,

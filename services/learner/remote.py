@@ -24,16 +24,16 @@ import threading
 import time
 from dataclasses import dataclass
 
-import cv2
-import numpy as np
 import zenoh
 
 from tendril.core.features import image_features
 from tendril.core.qac import QAC, Convergence, execution_rng
 from tendril.core.scenario import Scenario, Segmentation
 from tendril.errors import InputError
-from tendril.robot_client import CommandFailed, NoReply, RobotClient, StepReply, check_camera_png
-from tendril.wire import LinkSettings
+from tendril.link import LinkSettings
+from tendril.robot_client import CommandFailed, NoReply, RobotClient, StepReply, check_camera_png, decode_png
+
+from .record import AgentRecord, ExecutionRecord
 
 log = logging.getLogger("tendril.learner")
 
@@ -47,10 +47,7 @@ def retransmit_after(link: LinkSettings, work_s: float = 0.25) -> float:
 @functools.lru_cache(maxsize=4096)
 def png_features(png: bytes, segmentation: Segmentation) -> tuple[float, float]:
     """Eq. 7 of a camera PNG; a static scene sends the same bytes again, so decoding once is enough."""
-    bgr = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise ValueError("camera payload is not a decodable image")
-    return image_features(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), segmentation)
+    return image_features(decode_png(png), segmentation)
 
 
 ROBOT_WAIT_S = 600.0  # how long a run waits for a robot that stopped answering before it fails
@@ -73,7 +70,7 @@ class RemoteExecution:
 
     def __init__(self, session, robot: str, scenario: Scenario, seed: int, spec: ExecutionSpec, run_id: str,
                  incarnation: int, link: LinkSettings, iterations: int, theta0=None,
-                 saved: dict | None = None, stop: threading.Event | None = None, attempts: int = 4,
+                 saved: ExecutionRecord | None = None, stop: threading.Event | None = None, attempts: int = 4,
                  convergence: tuple[int, float] | None = None):
         self.scenario, self.spec, self.seed, self.iterations = scenario, spec, seed, iterations
         self.learning = scenario.learning.model_copy(update={"iterations": iterations})
@@ -88,19 +85,19 @@ class RemoteExecution:
                                   retransmit_s=retransmit_after(link), attempts=attempts)
         self.agent: QAC | None = None
         self.history: list[list[float]] = []
-        self.snapshot: dict | None = None  # the latest consistent to_dict(), taken by the owning thread
+        self.snapshot: ExecutionRecord | None = None  # the latest consistent record(), taken by the owning thread
         self.snapshot_at = 0.0
         self.images: dict[str, str] = {}  # state -> base64 PNG of its first view: the policy's thumbnails
         if saved is not None:
-            self.agent = QAC.from_dict(self.lattice, self.learning, saved["agent"])
-            self.history = saved["history"]
-            self.images = dict(saved.get("images", {}))
+            self.agent = QAC.from_dict(self.lattice, self.learning, saved.final.to_dict())
+            self.history = list(saved.history)  # its own: the saved record stays as it was read
+            self.images = dict(saved.images)
 
-    def to_dict(self) -> dict:
-        return {"index": self.spec.index, "start_state": self.spec.start_state, "robot": self.robot,
-                "agent": self.agent.to_dict() if self.agent else None, "history": list(self.history),
-                "images": dict(self.images),
-                "done": self.done}
+    def record(self) -> ExecutionRecord:
+        """The execution as it stands, to checkpoint (a copy: later steps leave it as it is)."""
+        return ExecutionRecord(index=self.spec.index, start_state=self.spec.start_state, robot=self.robot,
+                               agent=AgentRecord.of(self.agent) if self.agent else None, history=list(self.history),
+                               images=dict(self.images), done=self.done)
 
     @property
     def done(self) -> bool:

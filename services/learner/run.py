@@ -28,8 +28,9 @@ from tendril.core.qac import QAC
 from tendril.core.scenario import Scenario
 from tendril.errors import InputError
 from tendril.files import write_json
-from tendril.wire import LinkSettings
+from tendril.link import LinkSettings
 
+from .record import ExecutionRecord
 from .remote import Cancelled, ExecutionSpec, RemoteExecution
 
 log = logging.getLogger("tendril.learner")
@@ -57,7 +58,7 @@ class RemoteRun:
         self.stop = threading.Event()
         self._lock = threading.Lock()
         self._live: dict[int, RemoteExecution] = {}
-        self._done: dict[int, dict] = {}
+        self._done: dict[int, ExecutionRecord] = {}
         self._write_lock = threading.Lock()
         self._errors: list[BaseException] = []
         self._prepare()
@@ -71,7 +72,7 @@ class RemoteRun:
             live = sum(e.agent.iteration for e in self._live.values() if e.agent is not None)
             return live + self.config.iterations * len(self._done)
 
-    def run(self) -> list[dict]:
+    def run(self) -> list[ExecutionRecord]:
         """Run every execution to its end; the finished executions, in index order."""
         todo: queue.Queue[int] = queue.Queue()
         saved_live = self._read_live()
@@ -102,7 +103,7 @@ class RemoteRun:
     def cancel(self) -> None:
         self.stop.set()
 
-    def _work(self, robot: str, todo: queue.Queue[int], saved_live: dict[int, dict]) -> None:
+    def _work(self, robot: str, todo: queue.Queue[int], saved_live: dict[int, ExecutionRecord]) -> None:
         while not self.stop.is_set():
             try:
                 k = todo.get_nowait()
@@ -134,7 +135,7 @@ class RemoteRun:
         # Snapshots are taken here, by the thread that owns the agent, so none is half-updated.
         now = time.monotonic()
         if now - execution.snapshot_at >= self.checkpoint_s:
-            execution.snapshot, execution.snapshot_at = execution.to_dict(), now
+            execution.snapshot, execution.snapshot_at = execution.record(), now
         if self.progress is not None:
             self.progress(self.completed_iterations(), self.total_iterations)
 
@@ -143,8 +144,8 @@ class RemoteRun:
             self._write_live()
 
     def _finish(self, k: int, execution: RemoteExecution, agent: QAC) -> None:
-        record = execution.to_dict()
-        write_json(self.dir / f"done-{k}.json", record)
+        record = execution.record()
+        write_json(self.dir / f"done-{k}.json", record.to_dict())
         with self._lock:
             self._done[k] = record
             del self._live[k]
@@ -153,15 +154,16 @@ class RemoteRun:
 
     def _write_live(self) -> None:
         with self._lock:
-            records = {str(k): e.snapshot for k, e in self._live.items() if e.snapshot is not None}
+            records = {str(k): e.snapshot.to_dict() for k, e in self._live.items() if e.snapshot is not None}
         with self._write_lock:
             write_json(self.dir / "live.json", records)
 
-    def _read_live(self) -> dict[int, dict]:
+    def _read_live(self) -> dict[int, ExecutionRecord]:
         path = self.dir / "live.json"
         if not path.exists():
             return {}
-        return {int(k): v for k, v in json.loads(path.read_text()).items() if v.get("agent")}
+        return {int(k): ExecutionRecord.from_dict(v) for k, v in json.loads(path.read_text()).items()
+                if v.get("agent")}
 
     def _prepare(self) -> None:
         """Create the run directory, or check it belongs to this very run and load what is done."""
@@ -182,5 +184,5 @@ class RemoteRun:
         self.incarnation = previous + 1
         write_json(incarnation_path, {"incarnation": self.incarnation})
         for path in self.dir.glob("done-*.json"):
-            record = json.loads(path.read_text())
-            self._done[int(record["index"])] = record
+            record = ExecutionRecord.from_dict(json.loads(path.read_text()))
+            self._done[record.index] = record

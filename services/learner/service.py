@@ -23,12 +23,11 @@ import threading
 import time
 from pathlib import Path
 
-import httpx
 import numpy as np
 
-from tendril.core.scenario import Scenario
 from tendril.errors import InputError
-from tendril.files import load_builtin_scenario, write_json
+from tendril.files import write_json
+from tendril.gateway_client import GatewayClient
 from tendril.policy_file import PolicyFile
 from tendril.wire import (
     LEARNER_JOBS_KEY,
@@ -44,36 +43,26 @@ from tendril.wire import (
 )
 
 from .remote import Cancelled
-from .train import train
+from .train import job_scenario, train_job
 
 log = logging.getLogger("tendril.learner")
 STATUS_EVERY_S = 0.5
 
 
 class PolicyUploader:
-    """POST /policies with the write token, retried with back-off until the gateway acknowledges."""
+    """POST /policies with the upload token, retried with back-off until the gateway acknowledges
+    (tendril.gateway_client: connection errors and 5xx are retried, a 4xx is not)."""
 
     def __init__(self, api_url: str | None, token: str | None, attempts: int = 30):
-        self.api_url, self.token, self.attempts = api_url, token, attempts
+        self.api_url = api_url
+        self.gateway = GatewayClient(api_url, token, timeout_s=10, attempts=attempts) if api_url else None
 
     def upload(self, policy: PolicyFile) -> int | None:
-        if not self.api_url:
-            return None
-        body = policy.model_dump_json()
-        headers = {"Authorization": f"Bearer {self.token}", "Content-Type": "application/json"}
-        delay = 0.2
-        for attempt in range(self.attempts):
-            try:
-                response = httpx.post(f"{self.api_url.rstrip('/')}/policies", content=body, headers=headers, timeout=10)
-                if response.status_code < 300:
-                    return int(response.json()["id"])
-                if response.status_code < 500:
-                    raise RuntimeError(f"the gateway refused the policy: {response.status_code} {response.text[:300]}")
-            except httpx.HTTPError as exc:
-                log.warning("gateway at %s unreachable (%s); retrying", self.api_url, exc)
-            time.sleep(delay)
-            delay = min(delay * 2, 5.0)
-        raise RuntimeError(f"the gateway at {self.api_url} did not take the policy after {self.attempts} attempts")
+        return None if self.gateway is None else self.gateway.upload_policy(policy)
+
+    def close(self) -> None:
+        if self.gateway is not None:
+            self.gateway.close()
 
 
 class LearnerService:
@@ -103,6 +92,7 @@ class LearnerService:
         self._jobs.undeclare()
         self._cancels.undeclare()
         self._alive.undeclare()
+        self.uploader.close()
 
     def _on_job(self, query) -> None:
         try:
@@ -162,11 +152,7 @@ class LearnerService:
         total = job.iterations * job.executions
         keep_job = False
         try:
-            scenario = job_scenario(job)
-            policy = train(self.session, scenario, job.robots, iterations=job.iterations, seed=job.seed,
-                           executions=job.executions, run_id=job.run_id, runs_dir=self.runs_dir,
-                           theta0=None if job.theta0 is None else np.asarray(job.theta0),
-                           warm_start_from=job.warm_start_from, progress=progress, on_run=keep)
+            policy = train_job(self.session, job, runs_dir=self.runs_dir, progress=progress, on_run=keep)
             write_json(self.runs_dir / job.run_id / "policy.json", json.loads(policy.model_dump_json()))
             policy_id = self.uploader.upload(policy)
             status("succeeded", total, total, policy_id=policy_id)
@@ -198,11 +184,6 @@ class LearnerService:
                 continue
             log.warning("resuming run %s after a restart", job.run_id)
             self._start(job)
-
-
-def job_scenario(job: TrainJob) -> Scenario:
-    """The scenario a job trains on: the one it carries, or a built-in by name (never a file)."""
-    return job.scenario if isinstance(job.scenario, Scenario) else load_builtin_scenario(job.scenario)
 
 
 class _Placeholder:

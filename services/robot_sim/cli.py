@@ -6,27 +6,62 @@ stays fast.
 
 from __future__ import annotations
 
+import functools
+import inspect
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import Annotated, Any, NoReturn
 
 import typer
 from rich.console import Console
 
 from tendril.files import load_scenario
-from tendril.options import zenoh_config_option
+from tendril.link import LinkSettings, option_fields
+from tendril.options import ZenohConfig
 from tendril.processes import wait_for_stop_signal
 from tendril.settings import load_settings
-from tendril.wire import LINK_PROFILES
 
 LINK_HELP = (
     "Link flags override the fields of --link-profile; TENDRIL_LINK_PROFILE, TENDRIL_DELAY_MS, ... set them too."
 )
 
 
-def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+def register(app: typer.Typer) -> None:
     app.command(help="Run a Zenoh router until SIGINT or SIGTERM.")(router)
     app.command(help=f"Serve simulated robots over Zenoh until SIGINT or SIGTERM. {LINK_HELP}")(sim)
     app.command(help="Render a scenario's states: DIR/features.json and DIR/mosaic.png.")(snapshot)
+
+
+def link_flags(model: type[LinkSettings] = LinkSettings) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Gives a command a flag per link option of ``model``: --link-profile and one per impairment.
+
+    The flags are made from the options' names, types and descriptions
+    (``tendril.link.option_fields``) and take the place of the command's
+    ``link_options`` parameter, which receives them as a dict (None: not given).
+    """
+    options = option_fields(model)
+    flags = [
+        inspect.Parameter(name, inspect.Parameter.POSITIONAL_OR_KEYWORD, default=None, annotation=Annotated[
+            annotation | None,
+            typer.Option(help=info.description if info.default is None else f"{info.description}; default {info.default}"),
+        ])
+        for name, (annotation, info) in options.items()
+    ]
+
+    def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
+        params = list(inspect.signature(command, eval_str=True).parameters.values())
+        at = [p.name for p in params].index("link_options")
+
+        @functools.wraps(command)
+        def with_flags(**given: Any) -> Any:
+            return command(link_options={name: given.pop(name) for name in options}, **given)
+
+        params[at:at + 1] = flags
+        with_flags.__signature__ = inspect.Signature(params, return_annotation=None)  # type: ignore[attr-defined]
+        with_flags.__annotations__ = {p.name: p.annotation for p in params}
+        return with_flags
+
+    return decorate
 
 
 def router(
@@ -34,7 +69,7 @@ def router(
         list[str] | None,
         typer.Option("--listen", help="endpoint to listen on (repeatable); default tcp/127.0.0.1:7447"),
     ] = None,
-    zenoh_config: Path | None = zenoh_config_option(),
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     from tendril.errors import InputError
     from tendril.zenoh_config import config_document, document_endpoints, is_secured, open_document
@@ -56,32 +91,23 @@ def router(
     session.close()
 
 
+@link_flags()
 def sim(
     robot: Annotated[
         list[str] | None, typer.Option("--robot", help="robot id to serve (repeatable; @hostname for this host's name); default tendril-1")
     ] = None,
     scenario: Annotated[str | None, typer.Option(help="built-in scenario name or JSON file; default planar")] = None,
     connect: Annotated[str | None, typer.Option(help="router endpoint; default tcp/127.0.0.1:7447")] = None,
-    link_profile: Annotated[str | None, typer.Option(help=f"one of {', '.join(LINK_PROFILES)}; default none")] = None,
-    delay_ms: Annotated[float | None, typer.Option(help="mean one-way delay, ms")] = None,
-    jitter_ms: Annotated[float | None, typer.Option(help="standard deviation of the one-way delay, ms")] = None,
-    loss: Annotated[float | None, typer.Option(help="probability that a message is lost")] = None,
-    duplicate: Annotated[float | None, typer.Option(help="probability that a message arrives twice")] = None,
-    reorder: Annotated[float | None, typer.Option(help="probability that a message is held back and overtaken")] = None,
+    link_options: dict[str, Any] | None = None,  # --link-profile, --delay-ms, ...: link_flags makes them
     seed: Annotated[int | None, typer.Option(help="seed of the link's random draws")] = None,
-    zenoh_config: Path | None = zenoh_config_option(),
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     settings = load_settings(
         zenoh_config=zenoh_config,
         robots=robot or None,
         scenario=scenario,
         router_endpoint=connect,
-        link_profile=link_profile,
-        delay_ms=delay_ms,
-        jitter_ms=jitter_ms,
-        loss=loss,
-        duplicate=duplicate,
-        reorder=reorder,
+        **(link_options or {}),
         seed=seed,
     )
     model = load_scenario(settings.scenario)

@@ -19,8 +19,8 @@ import cv2
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
-from tendril.core.scenario import Scenario
-from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, Reason, ReplyMeta, RunId, Seq, describe_briefly
+from tendril.errors import describe_briefly
+from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, Reason, ReplyMeta, RunId, Seq
 
 if TYPE_CHECKING:
     from .scene import TendrilScene
@@ -83,7 +83,7 @@ def _echoable(adapter: TypeAdapter, value: object) -> object | None:
 class CommandHandler:
     """One robot's command rules over its scene. Not thread-safe: one caller at a time."""
 
-    def __init__(self, scene: TendrilScene, scenario: Scenario, clock: Callable[[], float] = time.time) -> None:
+    def __init__(self, scene: TendrilScene, clock: Callable[[], float] = time.time) -> None:
         self.scene = scene
         self.lattice = scene.lattice
         self.clock = clock

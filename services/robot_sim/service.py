@@ -22,12 +22,10 @@ import zenoh
 import tendril
 from tendril.core.scenario import Scenario
 from tendril.errors import InputError
-from tendril.link import DropCounter, Link, Scheduler, seeded_rng
+from tendril.link import DropCounter, Link, LinkSettings, LinkStats, Scheduler, seeded_rng
 from tendril.wire import (
     MAX_COMMAND_BYTES,
     ErrorReply,
-    LinkSettings,
-    LinkStats,
     RobotInfo,
     parse_link_change,
     robot_keys,
@@ -57,7 +55,7 @@ class RobotService:
     ) -> None:
         self.keys = robot_keys(robot)
         self.scenario = scenario
-        self.handler = CommandHandler(scene, scenario)
+        self.handler = CommandHandler(scene)
         self._scheduler = Scheduler(name=f"link-{robot}")
         self.inbound = Link(link, self._scheduler, seeded_rng(seed, robot, "inbound"), name=f"{robot} inbound")
         self.outbound = Link(link, self._scheduler, seeded_rng(seed, robot, "outbound"), name=f"{robot} outbound")

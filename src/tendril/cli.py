@@ -1,4 +1,4 @@
-"""The `tendril` command. Each service adds its own commands through `register(app)`."""
+"""The `tendril` command: the top floor, where every layer's commands come together through `register(app)`."""
 
 from __future__ import annotations
 
@@ -15,11 +15,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Tendril: delay-tolerant learning of search policies for continuum robots.",
 )
-experiment_app = typer.Typer(no_args_is_help=True, help="Reproduce the paper's experiments.")
-app.add_typer(experiment_app, name="experiment")
 
-# Service modules register their commands here; each keeps heavy imports
-# (sapien, zenoh, fastapi) inside the command so that `tendril --help` is fast.
+# Each module registers its commands here and keeps heavy imports (sapien, zenoh,
+# fastapi) inside them, so that `tendril --help` is fast.
 COMMAND_MODULES = (
     "tendril.experiments.cli",
     "tendril.robot_sim.cli",
@@ -31,18 +29,8 @@ COMMAND_MODULES = (
 )
 
 
-def _register_all() -> None:
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:  # that service has no commands yet
-                continue
-            raise
-        module.register(app, experiment_app)
-
-
-_register_all()
+for name in COMMAND_MODULES:
+    importlib.import_module(name).register(app)
 
 
 def main() -> None:

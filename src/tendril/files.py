@@ -14,7 +14,7 @@ from pydantic import BaseModel, ValidationError
 
 from tendril.core.feature_table import FeatureTable
 from tendril.core.scenario import Scenario
-from .errors import InputError
+from .errors import InputError, describe_validation_error
 
 Model = TypeVar("Model", bound=BaseModel)
 
@@ -138,19 +138,6 @@ def _parse_json(text: str, what: str) -> object:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{what} is not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}") from None
-
-
-def describe_validation_error(exc: ValidationError) -> str:
-    """What follows "... is invalid:": one problem on the same line, several one per line."""
-    problems = []
-    for err in exc.errors():
-        where = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        # pydantic prefixes the messages of our own validators with "Value error, "; it says nothing
-        message = err["msg"].removeprefix("Value error, ") if err["type"] == "value_error" else err["msg"]
-        problems.append(f"{where}: {message}")
-    if len(problems) == 1:
-        return f" {problems[0]}"
-    return "".join(f"\n  - {p}" for p in problems)
 
 
 def write_json(path: Path, data: object) -> None:

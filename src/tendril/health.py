@@ -6,17 +6,19 @@ same router or port it serves on, not merely whether its process exists.
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import sys
 from pathlib import Path
 
 import typer
 
-from .options import zenoh_config_option
+from .options import ZenohConfig
 
 health_app = typer.Typer(no_args_is_help=True, help="Check that a service answers (for healthchecks).")
 
 
-def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+def register(app: typer.Typer) -> None:
     app.add_typer(health_app, name="health")
 
 
@@ -28,7 +30,8 @@ def _verdict(problems: list[str]) -> None:
 
 
 @health_app.command("sim")
-def sim(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1), zenoh_config: Path = zenoh_config_option()) -> None:
+def sim(timeout_s: Annotated[float, typer.Option("--timeout", min=0.1)] = 5.0,
+        zenoh_config: ZenohConfig = None) -> None:
     """Every robot of this host (TENDRIL_ROBOTS, @hostname resolved) answers on its info key."""
     from .robot_client import NoReply, RobotClient
     from .settings import load_settings
@@ -54,8 +57,8 @@ def sim(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1), zenoh_config
 
 
 @health_app.command("learner")
-def learner(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1),
-            zenoh_config: Path = zenoh_config_option()) -> None:
+def learner(timeout_s: Annotated[float, typer.Option("--timeout", min=0.1)] = 5.0,
+            zenoh_config: ZenohConfig = None) -> None:
     """This host's learner (TENDRIL_LEARNER_ID, @hostname resolved) answers on its alive key."""
     from .settings import load_settings
     from .wire import learner_alive_key
@@ -73,16 +76,17 @@ def learner(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1),
 
 
 @health_app.command("api")
-def api(timeout_s: float = typer.Option(5.0, "--timeout", min=0.1)) -> None:
+def api(timeout_s: Annotated[float, typer.Option("--timeout", min=0.1)] = 5.0) -> None:
     """The gateway on this host (TENDRIL_API_PORT) answers GET /health with status ok."""
-    import httpx
-
     from tendril.api.settings import load_api_settings
 
+    from .gateway_client import GatewayClient, GatewayError
+
     port = load_api_settings().api_port
-    try:
-        ok = httpx.get(f"http://127.0.0.1:{port}/health", timeout=timeout_s).json().get("status") == "ok"
-    except (httpx.HTTPError, ValueError) as exc:
-        _verdict([f"no gateway on port {port}: {exc}"])
-        return
+    with GatewayClient(f"http://127.0.0.1:{port}", timeout_s=timeout_s, attempts=1) as gateway:
+        try:
+            ok = gateway.health().get("status") == "ok"
+        except GatewayError as exc:
+            _verdict([f"no gateway on port {port}: {exc.reason}"])
+            return
     _verdict([] if ok else ["the gateway's /health is not ok"])

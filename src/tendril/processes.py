@@ -36,9 +36,16 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def tendril_command(*args: str) -> list[str]:
-    """The argv that runs `tendril ARGS` with this interpreter."""
-    return [sys.executable, "-m", "tendril", *args]
+def port_in_use(port: int) -> bool:
+    """Something on this host already listens on ``port``."""
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def tendril_command(*args: str, zenoh_config: Path | None = None) -> list[str]:
+    """The argv that runs `tendril ARGS` with this interpreter (and ``--zenoh-config`` when given)."""
+    config = ["--zenoh-config", str(zenoh_config)] if zenoh_config is not None else []
+    return [sys.executable, "-m", "tendril", *args, *config]
 
 
 class Child:
@@ -63,11 +70,15 @@ class Child:
         while time.monotonic() < deadline:
             if sum(text in line for line in list(self.lines)) >= count:
                 return
-            if self.proc.poll() is not None:
-                self._reader.join(1.0)
-                raise RuntimeError(f"{self.name} exited with code {self.proc.returncode}:\n" + "\n".join(self.lines))
+            self.check()
             time.sleep(0.05)
         raise TimeoutError(f"{self.name} did not print {text!r} within {timeout_s} s:\n" + "\n".join(self.lines))
+
+    def check(self) -> None:
+        """RuntimeError with the exit code and the last lines printed, if the child has exited."""
+        if self.proc.poll() is not None:
+            self._reader.join(1.0)
+            raise RuntimeError(f"{self.name} exited with code {self.proc.returncode}:\n" + "\n".join(self.lines))
 
     def kill(self) -> None:
         """SIGKILL, as a crash would."""
@@ -109,6 +120,11 @@ class ProcessGroup:
             child.wait_for(ready, timeout_s, ready_count)
         return child
 
+    def check(self) -> None:
+        """RuntimeError naming the first child that has exited, if any has."""
+        for child in self.children:
+            child.check()
+
     def stop(self) -> None:
         for child in reversed(self.children):
             child.stop()
@@ -121,9 +137,10 @@ class ProcessGroup:
         self.stop()
 
 
-def start_router(group: ProcessGroup, endpoint: str, env: dict[str, str] | None = None) -> Child:
-    return group.start("router", tendril_command("router", "--listen", endpoint), ready="ready", timeout_s=30,
-                       env=env)
+def start_router(group: ProcessGroup, endpoint: str, env: dict[str, str] | None = None,
+                 zenoh_config: Path | None = None) -> Child:
+    return group.start("router", tendril_command("router", "--listen", endpoint, zenoh_config=zenoh_config),
+                       ready="ready", timeout_s=30, env=env)
 
 
 SIM_READY = "tendril sim ready"
@@ -131,12 +148,34 @@ SIM_READY = "tendril sim ready"
 
 def start_sim(group: ProcessGroup, endpoint: str, robots: Sequence[str], scenario: str = "planar",
               link_args: Sequence[str] = (), name: str = "sim", timeout_s: float = 120.0,
-              env: dict[str, str] | None = None, wait: bool = True) -> Child:
+              env: dict[str, str] | None = None, wait: bool = True, zenoh_config: Path | None = None) -> Child:
     """A robot service for ``robots``; ``wait=False`` returns at once (then ``child.wait_for(SIM_READY, ...)``)."""
     if not robots:
         raise InputError("start_sim needs at least one robot id")
-    argv = tendril_command("sim", "--connect", endpoint, "--scenario", scenario, *link_args)
-    for robot in robots:
-        argv += ["--robot", robot]
+    robot_args = [arg for robot in robots for arg in ("--robot", robot)]
+    argv = tendril_command("sim", "--connect", endpoint, "--scenario", scenario, *link_args, *robot_args,
+                           zenoh_config=zenoh_config)
     return group.start(name, argv, ready=SIM_READY if wait else None, ready_count=len(robots), timeout_s=timeout_s,
+                       env=env)
+
+
+def start_api(group: ProcessGroup, endpoint: str, port: int, env: dict[str, str] | None = None,
+              zenoh_config: Path | None = None, name: str = "api") -> Child:
+    """The gateway on ``port``, taking runs to learners through ``endpoint``; returns at once
+    (wait for its GET /health: tendril.gateway_client.GatewayClient.wait_healthy)."""
+    return group.start(name, tendril_command("api", "--port", str(port), "--connect", endpoint,
+                                             zenoh_config=zenoh_config), env=env)
+
+
+LEARNER_READY = "tendril learner ready"
+
+
+def start_learner(group: ProcessGroup, endpoint: str, runs_dir: Path, api_url: str | None = None,
+                  env: dict[str, str] | None = None, zenoh_config: Path | None = None, name: str = "learner",
+                  timeout_s: float = 60.0) -> Child:
+    """A learner keeping its runs in ``runs_dir`` and uploading its policies to ``api_url`` (if any); ready when
+    it takes jobs."""
+    api = ["--api-url", api_url] if api_url else []
+    return group.start(name, tendril_command("learner", "--connect", endpoint, "--runs-dir", str(runs_dir), *api,
+                                             zenoh_config=zenoh_config), ready=LEARNER_READY, timeout_s=timeout_s,
                        env=env)

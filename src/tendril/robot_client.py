@@ -24,14 +24,12 @@ from pydantic import ValidationError
 
 from tendril.core.scenario import Scenario
 from .errors import InputError
-from .link import Scheduler
+from .link import LinkChange, LinkSettings, Scheduler
 from .wire import (
     ALL_ROBOTS_INFO,
     DEFAULT_ROBOT_ID,
     Command,
     ErrorReply,
-    LinkChange,
-    LinkSettings,
     Op,
     ReplyMeta,
     RobotInfo,
@@ -62,10 +60,16 @@ class StepReply:
 
     def image(self) -> np.ndarray:
         """The camera image as an (H, W, 3) uint8 RGB array."""
-        bgr = cv2.imdecode(np.frombuffer(self.png, np.uint8), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise ValueError("camera payload is not a decodable image")
-        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        return decode_png(self.png)
+
+
+def decode_png(png: bytes) -> np.ndarray:
+    """A camera PNG as an (H, W, 3) uint8 RGB array (OpenCV decodes to BGR, hence the swap).
+    Check it with check_camera_png first when it came over the wire."""
+    bgr = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError("camera payload is not a decodable image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -216,11 +220,16 @@ class RobotClient:
             pending.future.set_exception(CommandFailed(message.error, message.code))
 
     def _query(self, key: str, payload: bytes | None, timeout_s: float) -> bytes:
-        for reply in self.session.get(key, payload=payload, timeout=timeout_s):
-            if reply.ok is not None:
-                return reply.ok.payload.to_bytes()
-            raise InputError(reply.err.payload.to_string())
-        raise NoReply(f"no answer on {key} within {timeout_s} s")
+        return _ask(self.session, key, payload, timeout_s)
+
+
+def _ask(session: zenoh.Session, key: str, payload: bytes | None, timeout_s: float) -> bytes:
+    """The first answer to a query: its payload, InputError for an error reply, NoReply for none."""
+    for reply in session.get(key, payload=payload, timeout=timeout_s):
+        if reply.ok is not None:
+            return reply.ok.payload.to_bytes()
+        raise InputError(reply.err.payload.to_string())
+    raise NoReply(f"no answer on {key} within {timeout_s} s")
 
 
 def discover_robots(session: zenoh.Session, timeout_s: float = 2.0) -> list[RobotInfo]:
@@ -250,8 +259,13 @@ def serving_robots(session, scenario: Scenario) -> list[str]:
 
 def check_robots(session, robots: list[str], scenario: Scenario, timeout_s: float = 10.0) -> LinkSettings:
     """Ask every robot who it is; refuse robots with another lattice. Returns the first robot's link."""
+    return next(iter(robot_links(session, robots, scenario, timeout_s).values()), None)
+
+
+def robot_links(session, robots: list[str], scenario: Scenario, timeout_s: float = 10.0) -> dict[str, LinkSettings]:
+    """Ask every robot who it is; refuse robots with another lattice. Each robot's link, in ``robots``' order."""
     want = scenario.lattice().describe()
-    link = None
+    links: dict[str, LinkSettings] = {}
     for robot in robots:
         client = RobotClient(session, robot)
         try:
@@ -264,7 +278,29 @@ def check_robots(session, robots: list[str], scenario: Scenario, timeout_s: floa
         if info.lattice != want:
             raise InputError(f"robot {robot!r} serves scenario {info.scenario.name!r}, whose lattice differs "
                              f"from scenario {scenario.name!r}'s")
-        link = link or info.link
+        links[robot] = info.link
+    return links
+
+
+def set_link_profile(session, robots: list[str], profile: str, timeout_s: float = 10.0) -> LinkSettings:
+    """Set each robot's link to a named profile, by a LinkChange query on its ``tendril/<robot>/link``
+    (access control lets operators and the gateway ask it, not learners), answered with the new link.
+    Only that query is sent, no command nor subscription, so a session that may do nothing else can
+    call it. Returns the first robot's new link; InputError names a robot that refused the change or
+    did not answer."""
+    change = LinkChange(profile=profile).to_json()
+    link = None
+    for robot in robots:
+        key = robot_keys(robot).link
+        try:
+            now = LinkSettings.model_validate_json(_ask(session, key, change, timeout_s))
+        except NoReply:
+            raise InputError(f"robot {robot!r} does not answer on {key}, so its link cannot be set to "
+                             f"{profile!r}: is it running, and may this identity query tendril/*/link "
+                             "(docs/security.md)?") from None
+        except (InputError, ValidationError) as exc:
+            raise InputError(f"robot {robot!r} refused link profile {profile!r}: {exc}") from None
+        link = link or now
     return link
 
 

@@ -18,11 +18,12 @@ import socket
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, create_model, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from .errors import InputError
-from .wire import DEFAULT_ROBOT_ID, LinkSettings, check_robot_id, link_settings
+from .errors import InputError, problem_lines
+from .link import LinkSettings, impairments, link_settings, option_fields
+from .wire import DEFAULT_ROBOT_ID, check_robot_id
 
 HOSTNAME_ROBOT_ID = "@hostname"
 # a robot id is at most 64 characters (wire.ROBOT_ID_PATTERN)
@@ -46,7 +47,12 @@ def hostname_robot_id(hostname: str | None = None) -> str:
     return check_robot_id(robot)
 
 
-class Settings(BaseSettings):
+# The link's settings, made from LinkSettings' fields: TENDRIL_LINK_PROFILE and one
+# variable per impairment (TENDRIL_DELAY_MS, TENDRIL_LOSS, ...), unset: the profile's.
+_LinkOptions = create_model("_LinkOptions", **option_fields(LinkSettings))
+
+
+class Settings(BaseSettings, _LinkOptions):
     # An empty variable is an unset one: `TENDRIL_LOSS=` (as docker compose passes
     # `${TENDRIL_LOSS:-}`) leaves the field to its default or the link profile.
     model_config = SettingsConfigDict(env_prefix="TENDRIL_", frozen=True, env_ignore_empty=True)
@@ -70,12 +76,7 @@ class Settings(BaseSettings):
     api_url: str | None = None
     api_token: str | None = None
 
-    link_profile: str = "none"
-    delay_ms: float | None = None
-    jitter_ms: float | None = None
-    loss: float | None = None
-    duplicate: float | None = None
-    reorder: float | None = None
+    # and the link's: link_profile and each impairment of LinkSettings (_LinkOptions)
 
     @property
     def connect_endpoints(self) -> list[str]:
@@ -122,14 +123,7 @@ class Settings(BaseSettings):
 
     def link(self) -> LinkSettings:
         """The link profile with the fields given explicitly (flags or environment) overriding it."""
-        return link_settings(
-            self.link_profile,
-            delay_ms=self.delay_ms,
-            jitter_ms=self.jitter_ms,
-            loss=self.loss,
-            duplicate=self.duplicate,
-            reorder=self.reorder,
-        )
+        return link_settings(self.link_profile, **{name: getattr(self, name) for name in impairments()})
 
 
 def load_settings(**flags: Any) -> Settings:
@@ -137,9 +131,5 @@ def load_settings(**flags: Any) -> Settings:
     try:
         return Settings(**{name: value for name, value in flags.items() if value is not None})
     except ValidationError as exc:
-        lines = []
-        for err in exc.errors():
-            where = ".".join(str(p) for p in err["loc"])
-            message = err["msg"].removeprefix("Value error, ")
-            lines.append(f"  - {where}: {message}" if where else f"  - {message}")
-        raise InputError("bad settings (flags or TENDRIL_* environment):\n" + "\n".join(lines)) from None
+        raise InputError("bad settings (flags or TENDRIL_* environment):"
+                         + problem_lines(exc, default_where=None)) from None

@@ -1,9 +1,11 @@
 """The wire contract between a robot and its learner (docs/protocol.md).
 
 Both sides import this module, so it holds everything they must agree on: the
-key expressions, the JSON messages, the size limit and the link profiles. It
-depends on pydantic only (not on zenoh), so the contract can be used and
-tested without a network.
+key expressions, the JSON messages and their size limits. The link's own
+messages (its settings, profiles, change message and counters) live with the
+link, in tendril.link; the robot's info and the size-checked parsing of a link
+change are here. It depends on pydantic only (not on zenoh), so the contract can
+be used and tested without a network.
 """
 
 from __future__ import annotations
@@ -13,12 +15,13 @@ import re
 from dataclasses import dataclass
 from typing import Annotated, Literal, TypeVar
 
-from pydantic import (AfterValidator, BaseModel, ConfigDict, Discriminator, Field, StrictInt, StrictStr, Tag,
-                      ValidationError, model_validator)
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Discriminator, Field, StrictInt, StrictStr,
+                      StringConstraints, Tag, ValidationError, field_validator, model_validator)
 
 from tendril.core.scenario import Scenario
-from .errors import InputError
+from .errors import InputError, describe_briefly
 from .files import builtin_scenarios
+from .link import LINK_PROFILES, LinkChange, LinkSettings, LinkStats
 
 DEFAULT_ROBOT_ID = "tendril-1"
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -27,10 +30,6 @@ KEY_ROOT = "tendril"
 # A command is a few dozen bytes; anything far larger is garbage or an attack
 # and is refused before it is parsed.
 MAX_COMMAND_BYTES = 4096
-
-# A reordered message waits one more delay_ms, and at least this long, so that
-# reordering still shows on a link whose delay is (near) zero.
-REORDER_MIN_HOLD_MS = 1.0
 
 # One chunk of a key expression: no '/', and none of Zenoh's wildcard or
 # reserved characters ('*', '$', '#', '?'), so a robot id never widens a key.
@@ -71,6 +70,7 @@ def robot_keys(robot: str = DEFAULT_ROBOT_ID) -> RobotKeys:
 
 
 class _Message(BaseModel):
+    # tendril.link.LinkMessage, the link's messages, is as strict (tests/library/test_link_model.py)
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     def to_json(self) -> bytes:
@@ -143,91 +143,9 @@ def parse_state_message(data: bytes) -> ReplyMeta | ErrorReply:
     return ErrorReply.model_validate(obj) if "error" in obj else ReplyMeta.model_validate(obj)
 
 
-class LinkSettings(_Message):
-    """The emulated link between learner and robot, applied in both directions.
-
-    One-way delay is normal with mean ``delay_ms`` and standard deviation
-    ``jitter_ms`` (cut at 0); a message is lost with probability ``loss``, sent
-    twice with probability ``duplicate`` (each copy with its own delay) and,
-    with probability ``reorder``, held back by one more ``delay_ms`` (at least
-    REORDER_MIN_HOLD_MS) so that later messages overtake it.
-    """
-
-    profile: str = Field("none", description="the named profile these values started from")
-    delay_ms: float = Field(0.0, ge=0.0, le=600_000.0)
-    jitter_ms: float = Field(0.0, ge=0.0, le=60_000.0)
-    loss: float = Field(0.0, ge=0.0, le=1.0)
-    duplicate: float = Field(0.0, ge=0.0, le=1.0)
-    reorder: float = Field(0.0, ge=0.0, le=1.0)
-
-    @property
-    def is_perfect(self) -> bool:
-        """True when messages pass at once and unchanged (the link can call straight through)."""
-        return not (self.delay_ms or self.jitter_ms or self.loss or self.duplicate or self.reorder)
-
-
-LINK_PROFILES: dict[str, LinkSettings] = {
-    "none": LinkSettings(profile="none"),
-    # a switched LAN: about a millisecond, no loss
-    "lan": LinkSettings(profile="lan", delay_ms=1.0, jitter_ms=0.2),
-    # Earth to the Deep Space Gateway in lunar orbit: ~1.3 s light time one way;
-    # jitter and loss are our assumptions (docs/protocol.md), no figures are published
-    "gateway": LinkSettings(
-        profile="gateway", delay_ms=1300.0, jitter_ms=20.0, loss=0.01, duplicate=0.001, reorder=0.001
-    ),
-    # the gateway's impairments, time-scaled for tests: short delay, exaggerated faults
-    "gateway-fast": LinkSettings(
-        profile="gateway-fast", delay_ms=40.0, jitter_ms=20.0, loss=0.05, duplicate=0.05, reorder=0.05
-    ),
-}
-
-
-class LinkChange(_Message):
-    """A change of the link: start from ``profile`` (or the current settings) and override fields."""
-
-    profile: str | None = None
-    delay_ms: float | None = None
-    jitter_ms: float | None = None
-    loss: float | None = None
-    duplicate: float | None = None
-    reorder: float | None = None
-
-    def apply(self, current: LinkSettings) -> LinkSettings:
-        """The new settings; InputError names an unknown profile or a bad value."""
-        if self.profile is None:
-            base = current
-        elif self.profile in LINK_PROFILES:
-            base = LINK_PROFILES[self.profile]
-        else:
-            raise InputError(f"unknown link profile {self.profile!r}; known: {', '.join(LINK_PROFILES)}")
-        fields = self.model_dump(exclude_none=True, exclude={"profile"})
-        try:
-            return LinkSettings.model_validate(base.model_dump() | fields)
-        except ValidationError as exc:
-            raise InputError(f"bad link settings: {describe_briefly(exc)}") from None
-
-
-def link_settings(profile: str = "none", **overrides: float | None) -> LinkSettings:
-    """A named profile with some fields overridden (None leaves a field as the profile has it)."""
-    try:
-        change = LinkChange(profile=profile, **overrides)
-    except ValidationError as exc:
-        raise InputError(f"bad link settings: {describe_briefly(exc)}") from None
-    return change.apply(LINK_PROFILES["none"])
-
-
 def parse_link_change(data: bytes) -> LinkChange:
     """Decode a link change sent to ``tendril/<robot>/link`` (a command's size at most); InputError says why not."""
     return parse_bounded(LinkChange, data, MAX_COMMAND_BYTES, "link change")
-
-
-class LinkStats(_Message):
-    """One direction of a robot's emulated link: what it holds now, what it dropped since the robot started."""
-
-    queued: int = Field(ge=0, description="messages waiting in the link for their due time")
-    queued_bytes: int = Field(ge=0, description="their payload bytes")
-    lost: int = Field(ge=0, description="messages lost by the emulation (the link's loss)")
-    dropped_full: int = Field(ge=0, description="messages dropped because a queue was full")
 
 
 class RobotInfo(_Message):
@@ -242,15 +160,6 @@ class RobotInfo(_Message):
     max_command_bytes: int
     link_stats: dict[Literal["inbound", "outbound"], LinkStats] = Field(
         description="inbound: commands on their way to the robot; outbound: its replies")
-
-
-def describe_briefly(exc: ValidationError) -> str:
-    """A pydantic error on one line: 'field: message; field: message'."""
-    parts = []
-    for err in exc.errors():
-        where = ".".join(str(p) for p in err["loc"])
-        parts.append(f"{where}: {err['msg']}" if where else err["msg"])
-    return "; ".join(parts)
 
 
 # --- the learner's job plane: the gateway hands runs to a learner -------------
@@ -323,29 +232,65 @@ JobScenario = Annotated[
 ]
 
 
-class TrainJob(_Message):
-    """A training run for a learner (the gateway's POST /runs, on the wire)."""
+RobotId = Annotated[str, StringConstraints(pattern=ROBOT_ID_PATTERN.pattern)]
+
+
+class RunFields(BaseModel):
+    """What a run asks of a learner, in every shape of the run: the fields the gateway's POST /runs
+    body (tendril.api.schemas.RunRequest) and the TrainJob share, defined here once.
+
+    Each shape adds its own: the REST body names its scenario and warm start as a user does, the
+    job carries the scenario and theta0 themselves; the learner's RunConfig is built from the job.
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    robots: list[RobotId] = Field(default_factory=list, max_length=64,
+                                  description="robot ids; empty: every robot that serves the run's scenario")
+    iterations: int = Field(ge=1, le=10_000_000, description="iterations per execution")
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    executions: int = Field(1, ge=1, le=10_000, description=f"iterations x executions at most {MAX_RUN_STEPS}")
+    link_profile: str | None = Field(
+        None, description="a link profile (tendril.link.LINK_PROFILES) the learner sets on each of the run's robots "
+                          "before the first step, recorded in the policy's provenance; null: the robots' links stay "
+                          "as they are")
+
+    @field_validator("robots")
+    @classmethod
+    def _distinct(cls, robots: list[str]) -> list[str]:
+        if len(set(robots)) != len(robots):
+            raise ValueError("robot ids must be distinct")
+        return robots
+
+    @field_validator("link_profile")
+    @classmethod
+    def _known_profile(cls, profile: str | None) -> str | None:
+        if profile is not None and profile not in LINK_PROFILES:
+            raise ValueError(f"unknown link profile {profile!r}; known: {', '.join(LINK_PROFILES)}")
+        return profile
+
+    def run_fields(self) -> dict[str, object]:
+        """The values of these shared fields, to build another shape of the same run from."""
+        return self.model_dump(include=set(RunFields.model_fields))
+
+
+class BoundedRun(RunFields):
+    """RunFields of at most MAX_RUN_STEPS steps: what a learner takes, and so what the gateway accepts."""
+
+    @model_validator(mode="after")
+    def _bounded_work(self) -> BoundedRun:
+        check_run_steps(self.iterations, self.executions)
+        return self
+
+
+class TrainJob(_Message, BoundedRun):
+    """A training run for a learner (the gateway's POST /runs, on the wire): the run's fields and what the
+    learner needs besides, the scenario itself (or a built-in's name) and a warm start's theta."""
 
     run_id: str = Field(pattern=RUN_ID_PATTERN)
     scenario: JobScenario = Field(description="a built-in scenario's name, or a whole scenario object")
-    robots: list[str] = Field(default_factory=list, max_length=64,
-                              description="robot ids; empty: every robot that answers on tendril/*/info")
-    iterations: int = Field(ge=1, le=10_000_000)
-    seed: int = Field(0, ge=0)
-    executions: int = Field(1, ge=1, le=10_000)
     theta0: tuple[float, float, float] | None = Field(None, description="warm start: the stored policy's theta")
     warm_start_from: str | None = Field(None, description="the id of the policy theta0 came from")
-
-    @model_validator(mode="after")
-    def _valid_robots(self) -> TrainJob:
-        for robot in self.robots:
-            check_robot_id(robot)
-        return self
-
-    @model_validator(mode="after")
-    def _bounded_work(self) -> TrainJob:
-        check_run_steps(self.iterations, self.executions)
-        return self
 
 
 class JobAccepted(_Message):
@@ -382,7 +327,7 @@ def parse_run_status(data: bytes) -> RunStatus:
     return parse_bounded(RunStatus, data, MAX_STATUS_BYTES, "run status")
 
 
-Message = TypeVar("Message", bound=_Message)
+Message = TypeVar("Message", bound=BaseModel)  # ours, or the link's (tendril.link)
 
 
 def parse_bounded(model: type[Message], data: bytes, max_bytes: int, what: str) -> Message:

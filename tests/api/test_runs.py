@@ -9,6 +9,7 @@ from fastapi.testclient import TestClient
 from tendril.api.app import create_app
 from tendril.api.schemas import RunRequest
 from tendril.api.storage import SCHEMA_VERSION, Conflict, NotFound, open_registry
+from tendril.wire import BoundedRun, RunFields, TrainJob
 
 RUN = {"scenario": "planar", "robots": ["tendril-1"], "iterations": 200, "seed": 3, "executions": 4}
 
@@ -184,3 +185,27 @@ def test_a_registry_of_schema_1_gains_the_learner_column(tmp_path):
     assert registry.db.read("PRAGMA user_version")[0][0] == SCHEMA_VERSION == 2
     assert registry.runs.get(run.id).learner is None and registry.runs.assign_learner(run.id, "l1") is True
     registry.close()
+
+
+def test_the_request_and_the_job_share_one_definition_of_the_runs_fields():
+    """RunRequest (POST /runs) and TrainJob (tendril/learner/jobs) both extend tendril.wire.BoundedRun: the
+    fields they share are RunFields' own, bounds and checks included; each adds only what is its own."""
+    assert issubclass(RunRequest, BoundedRun) and issubclass(TrainJob, BoundedRun)
+    shared = set(RunFields.model_fields)
+    assert shared == {"robots", "iterations", "seed", "executions", "link_profile"}
+    request, job = RunRequest.model_json_schema()["properties"], TrainJob.model_json_schema()["properties"]
+    assert {name: request[name] for name in shared} == {name: job[name] for name in shared}
+    assert set(request) == shared | {"scenario", "warm_start"}  # the public field names, as they were
+    assert set(job) == shared | {"run_id", "scenario", "theta0", "warm_start_from"}
+    for model, extra in ((RunRequest, {"scenario": "planar"}), (TrainJob, {"run_id": "r1", "scenario": "planar"})):
+        for bad, problem in (({"iterations": 10_000_000, "executions": 2}, "a run may take at most 10000000"),
+                             ({"iterations": 1, "robots": ["a", "a"]}, "robot ids must be distinct"),
+                             ({"iterations": 1, "link_profile": "mars"}, "unknown link profile 'mars'"),
+                             ({"iterations": 1, "unknown": 1}, "Extra inputs are not permitted")):
+            with pytest.raises(ValueError, match=problem):
+                model(**extra, **bad)
+
+
+def test_a_run_names_a_link_profile_or_leaves_the_links_alone(client):
+    assert start(client)["request"]["link_profile"] is None  # null: the robots' links stay as they are
+    assert start(client, link_profile="lan")["request"]["link_profile"] == "lan"

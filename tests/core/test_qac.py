@@ -1,7 +1,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from tendril.core.qac import QAC, Convergence, execution_rng, train_offline
 from tendril.core.vectorized import train_vectorized
@@ -72,8 +71,7 @@ def test_exit_condition_stops_once_the_policy_is_still(planar, paper_env):
 def test_theta_learns_the_papers_signs(planar, paper_env):
     res = train_vectorized(planar.lattice(), paper_env, planar.learning, 0, list(range(15)))
     theta = res.theta.mean(axis=0)
-    assert theta[1] > 1.0 > 0.0 < theta[0]  # seeing more of the goal attracts, brightness too
+    assert theta[1] > 1.0 and theta[0] > 0.0  # seeing more of the goal attracts, brightness too
     assert theta[2] < -5.0  # crossing a boundary is strongly avoided
     assert abs(theta[2]) > abs(theta[1])  # Sec. III.C: the boundary outweighs the goal
-    with pytest.raises(AssertionError):
-        assert np.array_equal(res.theta[0], res.theta[1])  # executions are independent
+    assert not np.array_equal(res.theta[0], res.theta[1])  # executions are independent

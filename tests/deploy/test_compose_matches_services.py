@@ -69,7 +69,7 @@ def test_each_command_is_a_real_entry_point(compose, service_name):
 
 
 @pytest.mark.parametrize("service_name", sorted(TENDRIL_SERVICES))
-def test_every_variable_is_a_setting_of_its_service_and_loads(compose, service_name, monkeypatch):
+def test_every_variable_is_a_setting_of_its_service_and_loads(compose, service_name, monkeypatch, tmp_path):
     env = environment(compose["services"][service_name])
     cls = settings_class(service_name)
     prefix = cls.model_config["env_prefix"]
@@ -85,8 +85,18 @@ def test_every_variable_is_a_setting_of_its_service_and_loads(compose, service_n
     if service_name == "robot_sim":
         assert settings.link().profile == "none" and settings.link().loss == 0.0
         assert len(settings.robots) == 1  # @hostname resolved to this host's id
-    if service_name == "api":
-        assert settings.api_token.get_secret_value() == "a-test-token" and settings.router_endpoint
+    if service_name == "api":  # the token compose passes is the one the gateway then asks writes for
+        from fastapi.testclient import TestClient
+
+        from tendril.api.app import create_app
+
+        assert settings.router_endpoint
+        local = settings.model_copy(update={"db": tmp_path / "registry.db", "database_url": None})
+        with TestClient(create_app(local)) as http:
+            assert http.put("/aliases/planar/production", json={"policy_id": 1}).status_code == 401
+            answer = http.put("/aliases/planar/production", json={"policy_id": 1},
+                              headers={"Authorization": "Bearer a-test-token"})
+            assert answer.status_code == 404, answer.text  # past the token check: no policy 1 yet
 
 
 def test_a_bad_value_in_compose_would_be_refused_by_the_settings(compose, monkeypatch):

@@ -94,7 +94,7 @@ class TrainingDispatcher:
     def _train(self, run: RunRequest, run_id: str) -> None:
         runs = self.registry.runs
 
-        def progress(iteration: int) -> None:
+        def progress(iteration: int, total: int) -> None:
             if iteration % self.report_every == 0 or iteration == run.iterations:
                 runs.report_progress(run_id, iteration, run.iterations)
                 self.gate.wait()

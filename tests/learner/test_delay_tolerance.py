@@ -2,8 +2,8 @@
 
 import numpy as np
 
+from tendril.link import LinkChange
 from tendril.robot_client import RobotClient
-from tendril.wire import LinkChange
 from tests.helpers.learner import train_policy
 
 HARSH = LinkChange(delay_ms=20.0, jitter_ms=12.0, loss=0.05, duplicate=0.05, reorder=0.05)

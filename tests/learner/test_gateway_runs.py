@@ -1,6 +1,7 @@
 """Runs end to end: the gateway hands a run to a learner over Zenoh; the policy comes back over REST."""
 
 import subprocess
+import threading
 import time
 
 import httpx
@@ -9,8 +10,20 @@ import pytest
 from tendril.api.schemas import RunRequest
 from tendril.api.storage import open_registry
 from tendril.api.zenoh_dispatch import ZenohDispatcher
-from tendril.processes import ProcessGroup, free_port, tendril_command
-from tendril.wire import LEARNER_JOBS_KEY, JobAccepted, RunStatus, learner_status_key, parse_train_job
+from tendril.link import LINK_PROFILES, LinkChange
+from tendril.policy_file import PolicyFile
+from tendril.processes import ProcessGroup, free_port, start_sim, tendril_command
+from tendril.robot_client import RobotClient
+from tendril.wire import (
+    LEARNER_JOBS_KEY,
+    JobAccepted,
+    RunStatus,
+    TrainJob,
+    learner_status_key,
+    parse_train_job,
+    robot_keys,
+    run_status_key,
+)
 from tendril.zenoh_config import open_session
 
 TOKEN = "test-token"
@@ -123,3 +136,149 @@ def test_statuses_that_overtake_the_acknowledgement_still_count_and_only_the_lea
         jobs.undeclare()
         session.close()
         registry.close()
+
+
+def test_the_job_carries_the_requests_run_fields_as_they_are(endpoint, tmp_path):
+    """What POST /runs accepted is what the learner is sent: the shared fields, link_profile among them,
+    which the gateway has set on each of the run's robots before the job goes out."""
+    session = open_session("client", connect=[endpoint])
+    robots = ["carried-2", "carried-1"]  # stand-ins answering on their link keys only
+    seen = []  # (who, what it was sent), in the order it arrived
+
+    def fake_robot(robot):
+        def on_link(query):
+            seen.append((robot, LinkChange.model_validate_json(query.payload.to_bytes())))
+            query.reply(robot_keys(robot).link, LINK_PROFILES["lan"].to_json())
+        return on_link
+
+    def fake_learner(query):
+        seen.append(("learner", parse_train_job(query.payload.to_bytes())))
+        query.reply(LEARNER_JOBS_KEY, JobAccepted(accepted=seen[-1][1].run_id, learner="fake").to_json())
+
+    served = [session.declare_queryable(robot_keys(robot).link, fake_robot(robot)) for robot in robots]
+    served.append(session.declare_queryable(LEARNER_JOBS_KEY, fake_learner))
+    registry = open_registry(tmp_path / "registry.db")
+    dispatcher = ZenohDispatcher(registry, endpoint)
+    try:
+        request = RunRequest(scenario="planar", robots=robots, iterations=70, seed=9, executions=3,
+                             link_profile="lan")
+        run = registry.runs.create(request)
+        dispatcher.submit(request, run.id)
+        assert seen[:2] == [(robot, LinkChange(profile="lan")) for robot in robots]
+        (who, job), = seen[2:]
+        assert who == "learner"
+        assert job.run_fields() == request.run_fields() and job.link_profile == "lan"
+        assert (job.run_id, job.scenario, job.theta0, job.warm_start_from) == (run.id, "planar", None, None)
+    finally:
+        dispatcher.close()
+        for entity in served:
+            entity.undeclare()
+        session.close()
+        registry.close()
+
+
+def test_a_run_whose_robot_does_not_take_its_link_profile_is_not_handed_out(endpoint, tmp_path):
+    """The gateway sets a run's link_profile before handing the run out: a robot that does not answer on
+    its link key fails the run at once, named in the reason, and no learner is sent the job."""
+    session = open_session("client", connect=[endpoint])
+    sent = []
+
+    def fake_learner(query):
+        sent.append(parse_train_job(query.payload.to_bytes()))
+        query.reply(LEARNER_JOBS_KEY, JobAccepted(accepted=sent[-1].run_id, learner="fake").to_json())
+
+    jobs = session.declare_queryable(LEARNER_JOBS_KEY, fake_learner)
+    registry = open_registry(tmp_path / "registry.db")
+    dispatcher = ZenohDispatcher(registry, endpoint, job_timeout_s=1.0)
+    try:
+        request = RunRequest(scenario="planar", robots=["absent-1"], iterations=10, link_profile="lan")
+        run = registry.runs.create(request)
+        with pytest.raises(RuntimeError, match=r"robot 'absent-1' does not answer on tendril/absent-1/link, "
+                                               r"so its link cannot be set to 'lan'"):
+            dispatcher.submit(request, run.id)
+        assert sent == []
+    finally:
+        dispatcher.close()
+        jobs.undeclare()
+        session.close()
+        registry.close()
+
+
+def test_a_job_whose_robots_report_another_link_fails_and_the_learner_changes_none(endpoint, session, tmp_path):
+    """A learner never changes a link (access control denies it): sent a job whose link_profile its robots do
+    not report, it fails the run, naming the robot; one whose robots report it trains and records it."""
+    robots = ["clear-1", "clear-2"]  # their link is the default, none
+
+    def links():
+        found = []
+        for robot in robots:
+            with RobotClient(session, robot) as client:
+                found.append(client.link())
+        return found
+
+    def run_job(job):
+        done, statuses = threading.Event(), []
+
+        def on_status(sample):
+            statuses.append(RunStatus.model_validate_json(sample.payload.to_bytes()))
+            if statuses[-1].status != "running":
+                done.set()
+
+        watcher = session.declare_subscriber(run_status_key(job.run_id), on_status)
+        try:
+            replies = list(session.get(LEARNER_JOBS_KEY, payload=job.to_json(), timeout=5.0))
+            assert replies and replies[0].ok is not None, replies
+            assert done.wait(60), statuses
+        finally:
+            watcher.undeclare()
+        return statuses[-1]
+
+    assert links() == [LINK_PROFILES["none"]] * 2
+    with ProcessGroup(tmp_path / "logs") as group:
+        group.start("learner", tendril_command("learner", "--connect", endpoint, "--runs-dir", str(tmp_path / "runs")),
+                    env={"TENDRIL_LEARNER_ID": "link-checker"}, ready="tendril learner ready")
+        on_lan = run_job(TrainJob(run_id="asks-lan", scenario="planar", robots=robots, iterations=20,
+                                  link_profile="lan"))
+        assert on_lan.status == "failed", on_lan
+        assert on_lan.error == ("robot 'clear-1' has link 'none', the run asks for 'lan'; the gateway sets it when "
+                                "it hands the run out")
+        assert links() == [LINK_PROFILES["none"]] * 2  # the learner left them as they were
+        on_none = run_job(TrainJob(run_id="asks-none", scenario="planar", robots=robots, iterations=20,
+                                   link_profile="none"))
+        assert on_none.status == "succeeded", on_none
+        policy = PolicyFile.model_validate_json((tmp_path / "runs" / "asks-none" / "policy.json").read_text())
+        assert policy.provenance.link_profile == "none"
+
+
+def test_a_runs_link_profile_is_set_on_its_robots_and_recorded(gateway, endpoint, session, tmp_path):
+    """link_profile goes POST /runs -> the gateway, which sets it on each of the run's robots before it hands the
+    run out -> TrainJob -> learner, which checks that every robot reports it; a run that names none leaves their
+    links alone. The provenance names the link the run had."""
+    robots = ["linked-1", "linked-2"]
+
+    def links():
+        found = []
+        for robot in robots:
+            with RobotClient(session, robot) as client:
+                found.append(client.link())  # a query without a change only reads the link
+        return found
+
+    def provenance(run):
+        return gateway.get(f"/policies/{run['policy_id']}").json()["policy"]["provenance"]
+
+    with ProcessGroup(tmp_path / "robots") as group:
+        start_sim(group, endpoint, robots, link_args=("--link-profile", "gateway-fast"), name="linked")
+        as_they_are = gateway.post("/runs", json={"scenario": "planar", "robots": robots, "iterations": 20}).json()
+        assert as_they_are["request"]["link_profile"] is None
+        run = finished(gateway, as_they_are["id"])
+        assert run["status"] == "succeeded", run
+        assert provenance(run)["link_profile"] == "gateway-fast"
+        assert links() == [LINK_PROFILES["gateway-fast"]] * 2
+
+        on_lan = gateway.post("/runs", json={"scenario": "planar", "robots": robots, "iterations": 20,
+                                             "link_profile": "lan"}).json()
+        assert on_lan["request"]["link_profile"] == "lan"
+        run = finished(gateway, on_lan["id"])
+        assert run["status"] == "succeeded", run
+        assert provenance(run)["link_profile"] == "lan"
+        assert links() == [LINK_PROFILES["lan"]] * 2  # both robots, though one execution ran on one of them

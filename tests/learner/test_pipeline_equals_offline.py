@@ -28,7 +28,7 @@ def test_pipeline_and_offline_agree_bit_for_bit(session, planar_scenario, tmp_pa
     final, history = records_theta(records)
     offline = train_vectorized(lattice, env, planar_scenario.learning, 21, starts, iterations=400)
     assert np.array_equal(final, offline.theta)
-    assert np.array_equal(np.array([r["agent"]["w"] for r in records]), offline.w)
+    assert np.array_equal(np.array([r.final.w for r in records]), offline.w)
     assert np.array_equal(history, offline.theta_history)
 
 

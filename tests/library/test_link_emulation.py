@@ -8,8 +8,7 @@ from functools import partial
 import numpy as np
 import pytest
 
-from tendril.link import Link, Scheduler, seeded_rng
-from tendril.wire import LINK_PROFILES, LinkSettings
+from tendril.link import LINK_PROFILES, Link, LinkSettings, Scheduler, seeded_rng
 
 
 @pytest.fixture()

@@ -6,15 +6,12 @@ import pytest
 from pydantic import ValidationError
 
 from tendril.errors import InputError
+from tendril.link import LINK_PROFILES, LinkChange, LinkSettings, link_settings
 from tendril.settings import load_settings
 from tendril.wire import (
-    LINK_PROFILES,
     Command,
     ErrorReply,
-    LinkChange,
-    LinkSettings,
     ReplyMeta,
-    link_settings,
     parse_link_change,
     parse_state_message,
     robot_keys,

@@ -16,11 +16,10 @@ import pytest
 
 from tendril.core.features import image_features
 from tendril.files import load_scenario
-from tendril.link import favour_latency
+from tendril.link import LINK_PROFILES, favour_latency
 from tendril.processes import free_port
 from tendril.robot_client import RobotClient
 from tendril.robot_sim.scene import TendrilScene
-from tendril.wire import LINK_PROFILES
 from tendril.zenoh_config import open_session
 
 ROBOTS = ("alpha", "beta")

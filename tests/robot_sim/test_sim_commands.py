@@ -30,7 +30,7 @@ def handler():
     data["virtual_obstacles"] = {"states": ["S7"]}
     scenario = Scenario.model_validate(data)
     scene = TendrilScene(scenario)
-    yield CommandHandler(scene, scenario)
+    yield CommandHandler(scene)
     scene.close()
 
 

@@ -12,13 +12,12 @@ import zenoh
 
 import tendril
 from tendril.errors import InputError
+from tendril.link import LINK_PROFILES, LinkChange
 from tendril.robot_client import CommandFailed
 from tendril.wire import (
-    LINK_PROFILES,
     MAX_COMMAND_BYTES,
     Command,
     ErrorReply,
-    LinkChange,
     parse_state_message,
     robot_keys,
 )

@@ -312,6 +312,23 @@ def test_a_learner_commands_robots_but_never_touches_a_link(sessions, declare):
     deliver(camera, publisher(robot, declare, "tendril/tendril-1/camera"))
 
 
+def test_the_gateway_changes_a_link_by_query_but_an_observer_cannot(sessions, declare):
+    """The gateway sets a run's link_profile on its robots before handing the run out, with a link query
+    carrying a LinkChange, answered with the new link; a put on link, answered by nothing, stays denied
+    to it. An observer's link query never reaches the robot."""
+    robot, gateway, observer = sessions("robot:tendril-1"), sessions("gateway:gw"), sessions("observer:o1")
+    link_queries = serve(robot, declare, "tendril/tendril-1/link", b'{"profile": "lan"}')
+    assert answer(gateway, "tendril/tendril-1/link", b'{"profile": "lan"}') == [b'{"profile": "lan"}']
+    assert link_queries and set(link_queries) == {"tendril/tendril-1/link"}
+    asked = len(link_queries)
+    assert replies(observer, "tendril/tendril-1/link", b'{"profile": "gateway"}') == []
+    assert len(link_queries) == asked  # the observer's query never reached the robot
+    links = subscribe(robot, declare, "tendril/tendril-1/link")
+    operator = sessions("operator:op")
+    assert_denied([links], [lambda p: gateway.put("tendril/tendril-1/link", p)],
+                  marker_put=lambda p: operator.put("tendril/tendril-1/link", p))
+
+
 def test_only_the_gateway_hands_out_and_cancels_runs(sessions, declare):
     learner, gateway, observer = sessions("learner:l1"), sessions("gateway:gw"), sessions("observer:o1")
     # impostors serving the jobs key would receive each job (and its warm-start theta) and acknowledge it

@@ -192,7 +192,7 @@ def test_a_policy_naming_a_bad_robot_id_is_refused(tmp_path, policy, robot):
     with local_client(tmp_path) as client:
         reply = client.post("/policies", json=data, headers=AUTH)
         assert reply.status_code == 422, reply.text
-        assert f"body.provenance.robot: Value error, robot id {robot!r} is not allowed" in reply.json()["detail"]
+        assert f"body.provenance.robot: robot id {robot!r} is not allowed" in reply.json()["detail"]
         assert client.get("/policies").json() == {"policies": []}
 
 

@@ -135,7 +135,7 @@ def test_a_job_naming_a_path_is_refused_and_nothing_is_read(plane, tmp_path, nam
     replies = plane.submit({"run_id": run_id, "scenario": scenario, "robots": [ROBOT], "iterations": 10})
     assert len(replies) == 1 and replies[0].err is not None
     error = json.loads(replies[0].err.payload.to_bytes())["error"]
-    assert error.startswith(f"bad training job: scenario.builtin: Value error, {scenario!r} is not a built-in")
+    assert error.startswith(f"bad training job: scenario.builtin: {scenario!r} is not a built-in")
     assert error.endswith("a job names a built-in or carries the scenario itself, never a file")
     assert not (plane.runs / run_id).exists()
     assert peak_rss_mb(before) + 100 > peak_rss_mb(open(f"/proc/{plane.learner_pid}/status").read())

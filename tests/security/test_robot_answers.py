@@ -10,9 +10,10 @@ import time
 import pytest
 
 from tendril.files import load_scenario
+from tendril.link import LinkSettings, LinkStats
 from tendril.processes import ProcessGroup, free_port, start_router
 from tendril.robot_client import discover_robots
-from tendril.wire import LinkSettings, LinkStats, RobotInfo, robot_keys
+from tendril.wire import RobotInfo, robot_keys
 from tendril.zenoh_config import open_session
 
 

@@ -15,9 +15,10 @@ import pytest
 import zenoh
 from pydantic import ValidationError
 
+from tendril.link import LinkChange
 from tendril.processes import ProcessGroup, free_port, start_router, start_sim
 from tendril.robot_client import RobotClient
-from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, LinkChange, ReplyMeta, parse_state_message, robot_keys
+from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, ReplyMeta, parse_state_message, robot_keys
 from tendril.zenoh_config import open_session
 
 ROBOT = "guarded-1"

@@ -14,10 +14,11 @@ import uuid
 import pytest
 
 from tendril.errors import InputError
+from tendril.link import LinkChange
 from tendril.processes import ProcessGroup, free_port, tendril_command
 from tendril.robot_client import NoReply, RobotClient
 from tendril.secure_plane import OBSERVER_ID, OPERATOR_ID, SecurePlane
-from tendril.wire import Command, LinkChange, ReplyMeta, robot_keys
+from tendril.wire import Command, ReplyMeta, robot_keys
 from tendril.zenoh_config import open_session
 
 ROBOTS = ("tendril-1", "tendril-2")

@@ -30,7 +30,7 @@ AliasPath = Annotated[AliasName, Path(description="'latest' (the newest version)
 
 @router.get("/scenarios/{scenario}/aliases", response_model=AliasList, dependencies=[Depends(require_read)])
 def list_aliases(scenario: ScenarioPath, reg: Annotated[Registry, Depends(registry)]) -> AliasList:
-    found = reg.policies.aliases(scenario)
+    found = reg.aliases.aliases(scenario)
     return AliasList(aliases=[Alias(scenario=scenario, alias=alias, policy_id=pid) for alias, pid in found])
 
 
@@ -38,14 +38,14 @@ def list_aliases(scenario: ScenarioPath, reg: Annotated[Registry, Depends(regist
 async def get_policy_by_alias(scenario: ScenarioPath, alias: AliasPath,
                               reg: Annotated[Registry, Depends(registry)]) -> Response:
     """The same body as GET /policies/{id} for the policy the alias points to now."""
-    policy_id = await run_in_threadpool(reg.policies.resolve, scenario, alias)
+    policy_id = await run_in_threadpool(reg.aliases.resolve, scenario, alias)
     return await detail_response(reg, policy_id)
 
 
 @router.get("/deployments/{scenario}/{alias}", response_model=PolicyFile, dependencies=[Depends(require_read)])
 async def deployment(scenario: ScenarioPath, alias: AliasPath, reg: Annotated[Registry, Depends(registry)]) -> Response:
     """The policy file a robot of this scenario should run, as stored; X-Policy-Id says which version it is."""
-    policy_id = await run_in_threadpool(reg.policies.resolve, scenario, alias)
+    policy_id = await run_in_threadpool(reg.aliases.resolve, scenario, alias)
     stored = await stored_policy(reg.policies, policy_id)
     return Response(stored.body, media_type="application/json", headers={
         "ETag": f'"{stored.meta.checksum}"', "X-Policy-Id": str(policy_id),
@@ -56,12 +56,12 @@ async def deployment(scenario: ScenarioPath, alias: AliasPath, reg: Annotated[Re
 def set_alias(scenario: ScenarioPath, alias: AliasPath, request: AliasRequest,
               reg: Annotated[Registry, Depends(registry)]) -> Alias:
     """Point the alias at a policy of the same scenario (created or moved)."""
-    reg.policies.set_alias(scenario, alias, request.policy_id)
+    reg.aliases.set_alias(scenario, alias, request.policy_id)
     return Alias(scenario=scenario, alias=alias, policy_id=request.policy_id)
 
 
 @router.delete("/aliases/{scenario}/{alias}", status_code=status.HTTP_204_NO_CONTENT,
                dependencies=[Depends(require_write)])
 def delete_alias(scenario: ScenarioPath, alias: AliasPath, reg: Annotated[Registry, Depends(registry)]) -> Response:
-    reg.policies.delete_alias(scenario, alias)
+    reg.aliases.delete_alias(scenario, alias)
     return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -59,7 +59,7 @@ async def upload_policy(request: Request, response: Response,
     """Store a new immutable version. Re-uploading the same policy returns the stored version (200)."""
     body, content_type = await request.body(), request.headers.get("content-type")
 
-    def store() -> tuple[PolicyMeta, bool]:
+    def store() -> tuple[PolicyMeta, bool]:  # the policy only: no run is linked by an upload
         return reg.policies.add(body_as(PolicyFile, body, content_type))
 
     # Parsing and storing a body of megabytes takes long enough to stall the event loop, so it

@@ -24,14 +24,15 @@ RunIdPath = Annotated[str, Path(max_length=200, description="the id POST /runs r
 def start_run(request: RunRequest, reg: Annotated[Registry, Depends(registry)],
               learner: Annotated[RunDispatcher, Depends(dispatcher)]) -> Run:
     """Queue a run and hand it to the learner. A warm_start alias is resolved now, so the run
-    records the exact policy it started from even if the alias moves later. A run the learner
-    refuses is created all the same, already failed, with the learner's reason as its error."""
+    records the exact policy it started from even if the alias moves later. A run that cannot be
+    handed out (no learner takes it, a robot does not take its link_profile) is created all the same,
+    already failed, with the reason as its error."""
     resolved = request.model_copy(update={"warm_start": warm_start_id(reg, request)})
     run = reg.runs.create(resolved)
     try:
         learner.submit(resolved, run.id)
     except Exception as exc:  # whatever the dispatcher raised: the run must not stay queued forever
-        reg.runs.finish(run.id, None, f"the learner did not accept the run: {exc}")
+        reg.runs.finish(run.id, None, f"the run was not handed to a learner: {exc}")
     return run_view(reg.runs.get(run.id))
 
 
@@ -67,6 +68,6 @@ def warm_start_id(reg: Registry, request: RunRequest) -> int | None:
     try:
         if isinstance(request.warm_start, int):
             return reg.policies.get(request.warm_start).meta.id
-        return reg.policies.resolve(request.scenario, request.warm_start)
+        return reg.aliases.resolve(request.scenario, request.warm_start)
     except NotFound as exc:
         raise HTTPException(422, f"warm_start: {exc}") from None

@@ -9,6 +9,7 @@ state's image features.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +28,9 @@ from .policy import (
 )
 from .rewards import reward
 from .scenario import Learning
+
+# How every long piece of work reports: progress(done, total), in iterations or steps.
+Progress = Callable[[int, int], None]
 
 
 def execution_rng(seed: int, execution: int = 0) -> np.random.Generator:

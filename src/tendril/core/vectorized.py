@@ -7,7 +7,7 @@ qac.py, so per seed it ends with the same theta and w, bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +24,7 @@ from .policy import (
     stay_weight,
     td_error,
 )
-from .qac import execution_rng, policy_table
+from .qac import Progress, execution_rng, policy_table
 from .rewards import reward
 from .scenario import Learning
 
@@ -54,7 +54,7 @@ def train_vectorized(
     patience: int | None = None,
     tolerance: float = 1e-3,
     theta0: np.ndarray | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Progress | None = None,
 ) -> VectorResult:
     """Run N executions of Algorithm 1 on ``env`` (anything with ``step`` and ``features``)."""
     s = np.asarray(start_states, dtype=np.int64)
@@ -140,7 +140,7 @@ def train_vectorized(
             theta, w, s, a = new_theta, new_w, s_next, a_next
         history[t] = theta
         if progress is not None:
-            progress(t)
+            progress(t, steps)
         if patience and not active.any():
             history = history[: t + 1]
             break

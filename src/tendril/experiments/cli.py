@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import json
 from pathlib import Path
 
@@ -12,20 +14,22 @@ from rich.console import Console
 from tendril.console import progress_bar
 from tendril.errors import InputError
 from tendril.files import load_feature_table, load_scenario, write_json
-from tendril.options import zenoh_config_option
+from tendril.options import ZenohConfig
 
 
 def planar(
-    out: Path = typer.Option(..., "--out", help="folder for table.json and theta.json"),
-    features: Path = typer.Option(None, "--features", help="feature-table JSON to learn on (offline)"),
-    seed: int = typer.Option(0, "--seed", help="base seed; run r uses the stream (seed, r)"),
-    scenario: str = typer.Option("planar", "--scenario", help="scenario name or file"),
-    runs_per_state: int = typer.Option(10, "--runs-per-state", min=1, help="runs from each start state"),
-    iterations: int = typer.Option(None, "--iterations", min=1, help="override the scenario's iterations"),
-    connect: str = typer.Option(None, "--connect", help="use the robots of this running router"),
-    robots: int = typer.Option(15, "--robots", min=1, max=64, help="robots (parallel executions) to start"),
-    robot: list[str] = typer.Option(None, "--robot", help="with --connect: the running robots' ids"),
-    zenoh_config: Path = zenoh_config_option(),
+    out: Annotated[Path, typer.Option("--out", help="folder for table.json and theta.json")],
+    features: Annotated[Path | None, typer.Option(
+        "--features", help="feature-table JSON to learn on (offline)")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="base seed; run r uses the stream (seed, r)")] = 0,
+    scenario: Annotated[str, typer.Option("--scenario", help="scenario name or file")] = "planar",
+    runs_per_state: Annotated[int, typer.Option("--runs-per-state", min=1, help="runs from each start state")] = 10,
+    iterations: Annotated[int | None, typer.Option(
+        "--iterations", min=1, help="override the scenario's iterations")] = None,
+    connect: Annotated[str | None, typer.Option("--connect", help="use the robots of this running router")] = None,
+    robots: Annotated[int, typer.Option("--robots", min=1, max=64, help="robots (parallel executions) to start")] = 15,
+    robot: Annotated[list[str] | None, typer.Option("--robot", help="with --connect: the running robots' ids")] = None,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Table I: 10 runs from each of the 15 start states, 1500 iterations each; the mean policy.
 
@@ -65,7 +69,7 @@ def planar(
     with progress_bar(console) as bar:
         task = bar.add_task(f"{runs} runs in lock-step", total=steps)
         result = run_table_protocol(lattice, env, sc.learning, seed, runs_per_state, steps,
-                                    progress=lambda t: bar.update(task, completed=t) if t % 50 == 0 or t == steps else None)
+                                    progress=lambda t, total: bar.update(task, completed=t) if t % 50 == 0 or t == total else None)
     _write_table(out, result, lattice, console, print_beside_paper)
 
 
@@ -96,14 +100,14 @@ def random_start_runs(scenario: str, seed: int, runs: int, iterations: int | Non
 
 
 def spatial(
-    out: Path = typer.Option(..., "--out", help="folder for theta.json and fig4_spatial_theta.png"),
-    seed: int = typer.Option(0, "--seed"),
-    runs: int = typer.Option(5, "--runs", min=1, help="executions from random start states"),
-    iterations: int = typer.Option(None, "--iterations", min=1, help="override the scenario's 2000"),
-    scenario: str = typer.Option("spatial", "--scenario"),
-    connect: str = typer.Option(None, "--connect", help="use the robots of this running router"),
-    robot: list[str] = typer.Option(None, "--robot", help="with --connect: the running robots' ids"),
-    zenoh_config: Path = zenoh_config_option(),
+    out: Annotated[Path, typer.Option("--out", help="folder for theta.json and fig4_spatial_theta.png")],
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    runs: Annotated[int, typer.Option("--runs", min=1, help="executions from random start states")] = 5,
+    iterations: Annotated[int | None, typer.Option("--iterations", min=1, help="override the scenario's 2000")] = None,
+    scenario: Annotated[str, typer.Option("--scenario")] = "spatial",
+    connect: Annotated[str | None, typer.Option("--connect", help="use the robots of this running router")] = None,
+    robot: Annotated[list[str] | None, typer.Option("--robot", help="with --connect: the running robots' ids")] = None,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Fig. 4: theta against iteration on the 135-state lattice, mean and spread over 5 runs."""
     from .convergence import plot_convergence, summary
@@ -155,14 +159,14 @@ def sweep(name: str, out: Path, seed: int, samples: int, iterations: int | None,
 
 def sweep_command(name: str):
     def command(
-        out: Path = typer.Option(..., "--out"),
-        seed: int = typer.Option(0, "--seed"),
-        samples: int = typer.Option(10, "--samples", min=1, help="runs per value"),
-        iterations: int = typer.Option(None, "--iterations", min=1),
-        scenario: str = typer.Option("spatial", "--scenario"),
-        connect: str = typer.Option(None, "--connect"),
-        robot: list[str] = typer.Option(None, "--robot"),
-        zenoh_config: Path = zenoh_config_option(),
+        out: Annotated[Path, typer.Option("--out")],
+        seed: Annotated[int, typer.Option("--seed")] = 0,
+        samples: Annotated[int, typer.Option("--samples", min=1, help="runs per value")] = 10,
+        iterations: Annotated[int | None, typer.Option("--iterations", min=1)] = None,
+        scenario: Annotated[str, typer.Option("--scenario")] = "spatial",
+        connect: Annotated[str | None, typer.Option("--connect")] = None,
+        robot: Annotated[list[str] | None, typer.Option("--robot")] = None,
+        zenoh_config: ZenohConfig = None,
     ) -> None:
         sweep(name, out, seed, samples, iterations, scenario, connect, robot, zenoh_config)
 
@@ -173,10 +177,11 @@ def sweep_command(name: str):
 
 
 def obstacles(
-    out: Path = typer.Option(..., "--out", help="folder for obstacles.json"),
-    seed: int = typer.Option(0, "--seed"),
-    runs: int = typer.Option(10, "--runs", min=1, help="executions per scenario, from random start states"),
-    scenario: list[str] = typer.Option(None, "--scenario", help="obstacle scenarios (default: the four shipped)"),
+    out: Annotated[Path, typer.Option("--out", help="folder for obstacles.json")],
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    runs: Annotated[int, typer.Option("--runs", min=1, help="executions per scenario, from random start states")] = 10,
+    scenario: Annotated[list[str] | None, typer.Option(
+        "--scenario", help="obstacle scenarios (default: the four shipped)")] = None,
 ) -> None:
     """Virtual and physical obstacles: the learned policy avoids blocked moves and still finds the goal."""
     from tendril.core.feature_table import FeatureTableEnv
@@ -211,10 +216,11 @@ def obstacles(
 
 
 def reuse(
-    out: Path = typer.Option(..., "--out", help="folder for reuse.json"),
-    seed: int = typer.Option(0, "--seed"),
-    episodes: int = typer.Option(50, "--episodes", min=2, help="episodes (a) and executions (b) per arm"),
-    patience: int = typer.Option(100, "--patience", min=1, help="(b): iterations without policy change to stop"),
+    out: Annotated[Path, typer.Option("--out", help="folder for reuse.json")],
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    episodes: Annotated[int, typer.Option("--episodes", min=2, help="episodes (a) and executions (b) per arm")] = 50,
+    patience: Annotated[int, typer.Option(
+        "--patience", min=1, help="(b): iterations without policy change to stop")] = 100,
 ) -> None:
     """Policy reuse: (a) steps to the goal, stored vs untrained; (b) after the goal moved, warm vs cold start."""
     from tendril.core.qac import default_start
@@ -248,7 +254,7 @@ def reuse(
             records = run_remote(session, moved, ids, starts, seed, moved.learning.iterations, f"reuse-{arm}-{seed}",
                                  theta0=theta0, patience=patience,
                                  progress=lambda done, total, task=task: bar.update(task, completed=done))
-            converged = [r["agent"]["convergence"]["converged_at"] for r in records]
+            converged = [r.final.converged_at for r in records]
             still = [c if c is not None else moved.learning.iterations for c in converged]
             report["goal_moved"][arm] = {"iterations_to_converge": spread(still),
                                          "never_converged": sum(c is None for c in converged)}
@@ -258,7 +264,9 @@ def reuse(
     console.print(f"wrote {out / 'reuse.json'}")
 
 
-def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+def register(app: typer.Typer) -> None:
+    experiment_app = typer.Typer(no_args_is_help=True, help="Reproduce the paper's experiments.")
+    app.add_typer(experiment_app, name="experiment")
     experiment_app.command("reuse")(reuse)
     experiment_app.command("obstacles")(obstacles)
     experiment_app.command("planar")(planar)

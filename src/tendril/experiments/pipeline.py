@@ -11,6 +11,7 @@ import contextlib
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from tendril.core.qac import policy_table
 from tendril.core.scenario import Scenario
 from tendril.processes import ProcessGroup, free_port, start_router, start_sim
 from tendril.zenoh_config import open_session
+
+if TYPE_CHECKING:  # the learner is imported when a run starts, as in run_remote
+    from tendril.learner.record import ExecutionRecord
 
 
 @contextlib.contextmanager
@@ -45,33 +49,33 @@ def pipeline_session(scenario_ref: str, robots: list[str], connect: str | None =
 
 def run_remote(session, scenario: Scenario, robots: list[str], starts: list[int], seed: int, iterations: int,
                run_id: str, runs_dir: Path | None = None, theta0=None, patience: int | None = None,
-               progress: Callable[[int, int], None] | None = None) -> list[dict]:
+               progress: Callable[[int, int], None] | None = None) -> list[ExecutionRecord]:
     """Executions ``k`` (start ``starts[k]``, stream (seed, k)) over the robots; their final records."""
-    from tendril.learner.run import RemoteRun, RunConfig
+    from tendril.learner.run import RemoteRun
+    from tendril.learner.train import run_config
     from tendril.robot_client import check_robots
 
     link = check_robots(session, robots, scenario)
-    config = RunConfig(run_id=run_id, scenario=scenario, seed=seed, iterations=iterations, starts=starts,
-                       theta0=theta0, patience=patience)
+    config = run_config(scenario, iterations=iterations, seed=seed, executions=len(starts), run_id=run_id,
+                        starts=starts, theta0=theta0, patience=patience)
     with contextlib.ExitStack() as stack:
         if runs_dir is None:
             runs_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="tendril-")))
         return RemoteRun(session, config, robots, runs_dir / run_id, link, progress).run()
 
 
-def records_policies(scenario: Scenario, records: list[dict]) -> np.ndarray:
+def records_policies(scenario: Scenario, records: list[ExecutionRecord]) -> np.ndarray:
     """Each execution's final policy, (N, n_states, n_actions)."""
     lattice = scenario.lattice()
-    return np.stack([policy_table(lattice, FeatureMemory.from_dict(r["agent"]["memory"]),
-                                  np.asarray(r["agent"]["theta"])) for r in records])
+    return np.stack([policy_table(lattice, r.final.feature_memory(), np.asarray(r.final.theta)) for r in records])
 
 
-def records_theta(records: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+def records_theta(records: list[ExecutionRecord]) -> tuple[np.ndarray, np.ndarray]:
     """Final thetas (N, 3) and theta histories (T + 1, N, 3)."""
-    final = np.array([r["agent"]["theta"] for r in records])
-    history = np.stack([np.asarray(r["history"]) for r in records], axis=1)
+    final = np.array([r.final.theta for r in records])
+    history = np.stack([r.theta_history() for r in records], axis=1)
     return final, history
 
 
-def records_memories(records: list[dict]) -> list[FeatureMemory]:
-    return [FeatureMemory.from_dict(r["agent"]["memory"]) for r in records]
+def records_memories(records: list[ExecutionRecord]) -> list[FeatureMemory]:
+    return [r.final.feature_memory() for r in records]

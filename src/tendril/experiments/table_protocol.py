@@ -8,13 +8,13 @@ alone (by the one-execution loop, or by a remote learner) with equal results.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
 
 from tendril.core.lattice import Lattice
+from tendril.core.qac import Progress
 from tendril.core.scenario import Learning
 from tendril.core.vectorized import VectorResult, train_vectorized
 
@@ -68,7 +68,7 @@ def table_from_result(lattice: Lattice, result: VectorResult, seed: int) -> Tabl
 
 def run_table_protocol(lattice: Lattice, env, learning: Learning, seed: int = 0,
                        runs_per_state: int = RUNS_PER_STATE, iterations: int | None = None,
-                       progress: Callable[[int], None] | None = None) -> TableResult:
+                       progress: Progress | None = None) -> TableResult:
     result = train_vectorized(lattice, env, learning, seed, protocol_starts(lattice, runs_per_state),
                               iterations=iterations, progress=progress)
     return table_from_result(lattice, result, seed)

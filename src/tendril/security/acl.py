@@ -114,9 +114,12 @@ def _gateway() -> list[Rule]:
     jobs = f"{KEY_ROOT}/learner/jobs"
     runs = f"{KEY_ROOT}/learner/runs"
     info = f"{KEY_ROOT}/*/info"
+    # the gateway sets a run's link_profile on its robots before handing the run out: a link query
+    # with a LinkChange payload, answered with the new link (no put on link: that is answered by nothing)
+    link = f"{KEY_ROOT}/*/link"
     return [
-        Rule("query", ("query",), INGRESS, (jobs, info)),
-        Rule("query-reply", ("reply",), EGRESS, (jobs, info)),
+        Rule("query", ("query",), INGRESS, (jobs, info, link)),
+        Rule("query-reply", ("reply",), EGRESS, (jobs, info, link)),
         Rule("cancel", ("put",), INGRESS, (f"{runs}/*/cancel",)),
         _publisher(),  # it uses session.put today; a declared publisher must not break silently
         Rule("subscribe", ("declare_subscriber",), INGRESS, (f"{KEY_ROOT}/learner/*/runs/*/status",)),

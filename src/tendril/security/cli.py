@@ -23,7 +23,7 @@ import typer
 certs_app = typer.Typer(no_args_is_help=True, help="Certificates and access control for Zenoh over mTLS.")
 
 
-def register(app: typer.Typer, experiment_app: typer.Typer) -> None:
+def register(app: typer.Typer) -> None:
     app.add_typer(certs_app, name="certs")
 
 

@@ -1,4 +1,4 @@
-"""An emulated network link: delay, jitter, loss, duplication and reordering.
+"""The emulation of a link: each message's fate (delay, jitter, loss, duplication, reordering).
 
 The kernel here has no netem, so the robot service injects the impairments
 itself: every message it receives or sends goes through ``Link.send``, which
@@ -24,7 +24,7 @@ from functools import partial
 
 import numpy as np
 
-from .wire import REORDER_MIN_HOLD_MS, LinkSettings, LinkStats
+from .model import REORDER_MIN_HOLD_MS, LinkSettings, LinkStats
 
 log = logging.getLogger(__name__)
 
