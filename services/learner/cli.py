@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
 import json
 import logging
 from pathlib import Path
+from typing import Annotated
 
 import typer
 

@@ -6,10 +6,9 @@ same router or port it serves on, not merely whether its process exists.
 
 from __future__ import annotations
 
-from typing import Annotated
-
 import sys
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -29,17 +28,23 @@ def _verdict(problems: list[str]) -> None:
     print("healthy")
 
 
+def _settings_and_session(zenoh_config: Path | None, timeout_s: float):
+    """This host's settings, and a client session to the router they name."""
+    from .settings import load_settings
+    from .zenoh_config import open_session
+
+    settings = load_settings(zenoh_config=zenoh_config)
+    return settings, open_session("client", connect=settings.connect_endpoints, connect_timeout_s=timeout_s,
+                                  config_file=settings.zenoh_config)
+
+
 @health_app.command("sim")
 def sim(timeout_s: Annotated[float, typer.Option("--timeout", min=0.1)] = 5.0,
         zenoh_config: ZenohConfig = None) -> None:
     """Every robot of this host (TENDRIL_ROBOTS, @hostname resolved) answers on its info key."""
     from .robot_client import NoReply, RobotClient
-    from .settings import load_settings
-    from .zenoh_config import open_session
 
-    settings = load_settings(zenoh_config=zenoh_config)
-    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=timeout_s,
-                           config_file=settings.zenoh_config)
+    settings, session = _settings_and_session(zenoh_config, timeout_s)
     problems = []
     try:
         for robot in settings.robots:
@@ -60,13 +65,9 @@ def sim(timeout_s: Annotated[float, typer.Option("--timeout", min=0.1)] = 5.0,
 def learner(timeout_s: Annotated[float, typer.Option("--timeout", min=0.1)] = 5.0,
             zenoh_config: ZenohConfig = None) -> None:
     """This host's learner (TENDRIL_LEARNER_ID, @hostname resolved) answers on its alive key."""
-    from .settings import load_settings
     from .wire import learner_alive_key
-    from .zenoh_config import open_session
 
-    settings = load_settings(zenoh_config=zenoh_config)
-    session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=timeout_s,
-                           config_file=settings.zenoh_config)
+    settings, session = _settings_and_session(zenoh_config, timeout_s)
     try:
         answered = any(r.ok is not None for r in session.get(learner_alive_key(settings.learner_id),
                                                              timeout=timeout_s))

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
 import json
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import typer
