@@ -19,12 +19,11 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tendril.core.qac import QAC
+from tendril.core.qac import QAC, Progress
 from tendril.core.scenario import Scenario
 from tendril.errors import InputError
 from tendril.files import write_json
@@ -52,7 +51,7 @@ class RunConfig(BaseModel):
 
 class RemoteRun:
     def __init__(self, session, config: RunConfig, robots: list[str], run_dir: Path, link: LinkSettings,
-                 progress: Callable[[int, int], None] | None = None, checkpoint_s: float = 1.0):
+                 progress: Progress | None = None, checkpoint_s: float = 1.0):
         self.session, self.config, self.robots, self.dir, self.link = session, config, robots, run_dir, link
         self.progress, self.checkpoint_s = progress, checkpoint_s
         self.stop = threading.Event()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tendril.core.qac import default_start
+from tendril.core.qac import Progress, default_start
 from tendril.core.scenario import Scenario
 from tendril.errors import InputError
 from tendril.files import load_builtin_scenario
@@ -60,7 +60,7 @@ def job_config(job: TrainJob) -> RunConfig:
 def train(session, scenario: Scenario, robots: list[str], *, iterations: int, seed: int, executions: int = 1,
           run_id: str | None = None, starts: list[int] | None = None, runs_dir: Path = DEFAULT_RUNS_DIR,
           theta0=None, warm_start_from: str | None = None, checkpoint_s: float = 1.0,
-          progress: Callable[[int, int], None] | None = None,
+          progress: Progress | None = None,
           on_run: Callable[[RemoteRun], None] | None = None) -> PolicyFile:
     config = run_config(scenario, iterations=iterations, seed=seed, executions=executions, run_id=run_id,
                         starts=starts, theta0=theta0, warm_start_from=warm_start_from)
@@ -69,7 +69,7 @@ def train(session, scenario: Scenario, robots: list[str], *, iterations: int, se
 
 
 def train_job(session, job: TrainJob, *, runs_dir: Path = DEFAULT_RUNS_DIR,
-              progress: Callable[[int, int], None] | None = None,
+              progress: Progress | None = None,
               on_run: Callable[[RemoteRun], None] | None = None) -> PolicyFile:
     """A job's run: its config (job_config) on its robots. A learner changes no link (access control
     denies it): the gateway sets a job's link profile on its robots before handing the job out, and
@@ -80,7 +80,7 @@ def train_job(session, job: TrainJob, *, runs_dir: Path = DEFAULT_RUNS_DIR,
 
 def train_config(session, config: RunConfig, robots: list[str], *, expected_link_profile: str | None = None,
                  runs_dir: Path = DEFAULT_RUNS_DIR, checkpoint_s: float = 1.0,
-                 progress: Callable[[int, int], None] | None = None,
+                 progress: Progress | None = None,
                  on_run: Callable[[RemoteRun], None] | None = None) -> PolicyFile:
     """Run ``config`` on ``robots`` (none: every robot serving its scenario) to its policy file. The
     robots' links stay as they are; with an ``expected_link_profile``, InputError names the first robot

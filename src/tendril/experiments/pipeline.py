@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tendril.core.features import FeatureMemory
-from tendril.core.qac import policy_table
+from tendril.core.qac import Progress, policy_table
 from tendril.core.scenario import Scenario
 from tendril.processes import ProcessGroup, free_port, start_router, start_sim
 from tendril.zenoh_config import open_session
@@ -49,7 +49,7 @@ def pipeline_session(scenario_ref: str, robots: list[str], connect: str | None =
 
 def run_remote(session, scenario: Scenario, robots: list[str], starts: list[int], seed: int, iterations: int,
                run_id: str, runs_dir: Path | None = None, theta0=None, patience: int | None = None,
-               progress: Callable[[int, int], None] | None = None) -> list[ExecutionRecord]:
+               progress: Progress | None = None) -> list[ExecutionRecord]:
     """Executions ``k`` (start ``starts[k]``, stream (seed, k)) over the robots; their final records."""
     from tendril.learner.run import RemoteRun
     from tendril.learner.train import run_config
