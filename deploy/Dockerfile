@@ -11,6 +11,8 @@ ARG PYTHON_IMAGE=python:3.12-slim-trixie
 
 # ---- the project as a wheel (not editable: the image needs no source tree) ----
 FROM ${PYTHON_IMAGE} AS wheel
+# a label to find this stage's image by once the runtime image is built (it is left untagged)
+LABEL tendril.build-stage=wheel
 WORKDIR /src
 # only what the wheel is built from, so that editing tests or docs rebuilds nothing
 COPY pyproject.toml README.md ./

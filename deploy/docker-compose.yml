@@ -160,7 +160,8 @@ services:
       - registry:/var/lib/tendril/registry
       - pki-gateway:/certs:ro
     ports:
-      - "${TENDRIL_API_PUBLISH:-8000}:8000"
+      # loopback by default, like the router: TENDRIL_API_PUBLISH=0.0.0.0:8000 serves the network
+      - "${TENDRIL_API_PUBLISH:-127.0.0.1:8000}:8000"
     depends_on:
       router:
         condition: service_healthy

@@ -162,11 +162,13 @@ def test_every_tendril_service_reaches_the_router_by_an_explicit_endpoint(compos
         assert env["TENDRIL_ZENOH_CONFIG"] == _volume_target(compose["services"][name], PKI_OF[name]) + "/zenoh.json5"
 
 
-def test_published_ports_default_to_the_api_and_a_loopback_router(compose):
+def test_only_the_gateway_and_the_router_are_published_and_on_loopback_by_default(compose):
     api = port_mappings(compose["services"]["api"])
     router = port_mappings(compose["services"]["router"])
-    assert [(p.published, p.target) for p in api] == [(8000, 8000)]
+    assert [(p.host_ip, p.published, p.target) for p in api] == [("127.0.0.1", 8000, 8000)]
     assert [(p.host_ip, p.published, p.target) for p in router] == [("127.0.0.1", 7447, 7447)]
+    others = {name for name, service in compose["services"].items() if port_mappings(service)} - {"api", "router"}
+    assert others == set()
 
 
 def test_the_token_is_required_and_never_written_into_the_file():
