@@ -14,6 +14,19 @@ def register(app: typer.Typer) -> None:
     app.command(help="Serve the policy registry (REST API and web page) until SIGINT or SIGTERM.")(api)
 
 
+def _check_router(settings) -> None:
+    """The router the gateway hands runs through answers now: one line, not uvicorn's startup traceback."""
+    from tendril.errors import InputError, Unreachable
+    from tendril.zenoh_config import open_session
+
+    connect = [settings.router_endpoint] if settings.router_endpoint else None
+    try:
+        open_session("client", connect=connect, connect_timeout_s=5.0, config_file=settings.zenoh_config).close()
+    except InputError as exc:
+        raise Unreachable(f"the gateway cannot reach its Zenoh router: {exc} (without --connect the gateway "
+                          "starts, and POST /runs answers 503)") from None
+
+
 def api(
     host: Annotated[str | None, typer.Option(help="address to listen on; default TENDRIL_API_HOST, 127.0.0.1")] = None,
     port: Annotated[int | None, typer.Option(help="port; default TENDRIL_API_PORT or 8000")] = None,
@@ -37,6 +50,7 @@ def api(
         from .zenoh_dispatch import ZenohDispatcher
 
         check_config("client", config_file=settings.zenoh_config)  # a bad file fails here, in one line
+        _check_router(settings)
 
         def dispatcher(registry):
             return ZenohDispatcher(registry, settings.router_endpoint, config_file=settings.zenoh_config)

@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from tendril.errors import InputError
+from tendril.errors import InputError, OutputError, Unreachable
 from tendril.options import Connect, ZenohConfig
 
 
@@ -42,17 +42,19 @@ def train(
     from rich.console import Console
 
     from tendril.console import progress_bar
-    from tendril.files import load_scenario, write_json
+    from tendril.files import check_writable_file, load_scenario, write_json
     from tendril.policy_file import PolicyFile
     from tendril.settings import load_settings
     from tendril.zenoh_config import open_session
 
+    from .train import new_run_id
     from .train import train as run_training
 
     from tendril.link import favour_latency
 
     configure_logging(verbose)
     favour_latency()
+    check_writable_file(out)
     settings = load_settings(router_endpoint=connect, zenoh_config=zenoh_config)
     sc = load_scenario(scenario)
     theta0, warm_from = None, None
@@ -64,6 +66,8 @@ def train(
         theta0, warm_from = warm.theta, warm.provenance.run_id
     steps = iterations or sc.learning.iterations
     console = Console(stderr=True)
+    run = run or new_run_id()
+    console.print(f"run {run}", highlight=False)  # the id to resume with, should this command be stopped
     session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
                            config_file=settings.zenoh_config)
     try:
@@ -75,7 +79,12 @@ def train(
                                   progress=lambda done, total: bar.update(task, completed=done))
     finally:
         session.close()
-    write_json(out, json.loads(policy.model_dump_json()))
+    try:
+        write_json(out, json.loads(policy.model_dump_json()))
+    except OSError as exc:
+        raise OutputError(f"trained, but cannot write {out} ({exc.strerror or exc}); the run is kept: "
+                          f"`tendril train --run {run} --out OTHER_FILE ...` with the same settings writes it "
+                          "without training again") from None
     console.print(f"theta = {[round(t, 4) for t in policy.theta]}; wrote {out}")
 
 
@@ -134,7 +143,7 @@ def deploy(
     zenoh_config: ZenohConfig = None,
 ) -> None:
     """Fetch a stored policy and run it on a robot until a state that sees the goal."""
-    from tendril.robot_client import RobotClient
+    from tendril.robot_client import NoReply, RobotClient
     from tendril.settings import load_settings
     from tendril.zenoh_config import open_session
 
@@ -144,15 +153,17 @@ def deploy(
     session = open_session("client", connect=settings.connect_endpoints, connect_timeout_s=settings.connect_timeout_s,
                            config_file=settings.zenoh_config)
     try:
-        if scenario is None and not policy.isdigit():
-            probe = RobotClient(session, robot)
-            try:
-                scenario = probe.info().scenario.name
-            finally:
-                probe.close()
+        probe = RobotClient(session, robot)  # the robot first: it names the scenario, and may not be there
+        try:
+            scenario = scenario or probe.info().scenario.name
+        finally:
+            probe.close()
         stored = fetch_policy(settings.api_url or "http://127.0.0.1:8000", policy, scenario or "",
                               settings.api_token)
         episode = deploy_on_robot(session, robot, stored, seed, max_steps, start_state)
+    except NoReply as exc:
+        raise Unreachable(f"robot {robot!r} does not answer ({exc}); is `tendril sim --robot {robot}` running "
+                          "and connected to the same router?") from None
     finally:
         session.close()
     names = stored.scenario.lattice().state_names

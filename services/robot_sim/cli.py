@@ -15,7 +15,7 @@ from typing import Annotated, Any, NoReturn
 import typer
 from rich.console import Console
 
-from tendril.files import load_scenario
+from tendril.files import check_writable_dir, load_scenario
 from tendril.link import LinkSettings, option_fields
 from tendril.options import ZenohConfig
 from tendril.processes import wait_for_stop_signal
@@ -148,6 +148,7 @@ def snapshot(
     out: Annotated[Path, typer.Option(help="directory for features.json and mosaic.png")],
 ) -> None:
     model = load_scenario(scenario)
+    check_writable_dir(out)
 
     from .scene import RenderingUnavailable
     from .snapshot import write_snapshot

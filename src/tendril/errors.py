@@ -12,6 +12,20 @@ from pydantic import ValidationError
 class InputError(ValueError):
     """Bad input (a file, a flag, a payload) described in words a user can act on."""
 
+    exit_code = 2  # what `tendril` exits with: a user can tell the kinds of failure apart in a script
+
+
+class Unreachable(InputError):
+    """A router, robot or gateway the command needs does not answer."""
+
+    exit_code = 3
+
+
+class OutputError(InputError):
+    """A path the command must write cannot be written (checked before any work where possible)."""
+
+    exit_code = 4
+
 
 def describe_problem(err: Mapping[str, Any], default_where: str | None = "(top level)",
                      name: Callable[[str], str] | None = None) -> str:

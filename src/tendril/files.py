@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import stat
+import tempfile
 import threading
 from importlib import resources
 from pathlib import Path
@@ -14,7 +15,7 @@ from pydantic import BaseModel, ValidationError
 
 from tendril.core.feature_table import FeatureTable
 from tendril.core.scenario import Scenario
-from .errors import InputError, describe_validation_error
+from .errors import InputError, OutputError, describe_validation_error
 
 Model = TypeVar("Model", bound=BaseModel)
 
@@ -138,6 +139,28 @@ def _parse_json(text: str, what: str) -> object:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{what} is not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}") from None
+
+
+def check_writable_dir(path: Path, what: str = "--out") -> Path:
+    """``path`` as a folder this process can write into, made if missing: a command checks its
+    output before any work, so that a typo costs nothing (OutputError says what is wrong)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        problem = "is not a folder" if isinstance(exc, (FileExistsError, NotADirectoryError)) else \
+            f"cannot be written ({exc.strerror or exc})"
+        raise OutputError(f"{what} {path} {problem}") from None
+    return path
+
+
+def check_writable_file(path: Path, what: str = "--out") -> Path:
+    """``path`` as a file this process can write (its folder made if missing); see check_writable_dir."""
+    if path.is_dir():
+        raise OutputError(f"{what} {path} is a folder; give the file's name")
+    check_writable_dir(path.parent if str(path.parent) else Path("."), f"{what}'s folder")
+    return path
 
 
 def write_json(path: Path, data: object) -> None:

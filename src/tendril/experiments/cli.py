@@ -12,7 +12,7 @@ from rich.console import Console
 
 from tendril.console import progress_bar
 from tendril.errors import InputError
-from tendril.files import load_feature_table, load_scenario, write_json
+from tendril.files import check_writable_dir, load_feature_table, load_scenario, write_json
 from tendril.options import ZenohConfig
 
 
@@ -35,6 +35,7 @@ def planar(
     With --features, learns offline on that feature table; otherwise through the
     real pipeline (router, robot service, learner as separate processes).
     """
+    check_writable_dir(out)  # before any work: a typo in --out costs nothing
     from .report import print_beside_paper
     from .table_protocol import TableResult, mean_policy_percent, protocol_starts
 
@@ -109,6 +110,7 @@ def spatial(
     zenoh_config: ZenohConfig = None,
 ) -> None:
     """Fig. 4: theta against iteration on the 135-state lattice, mean and spread over 5 runs."""
+    check_writable_dir(out)  # before any work: a typo in --out costs nothing
     from .convergence import plot_convergence, summary
     from .pipeline import pipeline_session, records_theta, run_remote
 
@@ -131,6 +133,7 @@ def spatial(
 
 def sweep(name: str, out: Path, seed: int, samples: int, iterations: int | None, scenario: str,
           connect: str | None, robot: list[str] | None, zenoh_config: Path | None = None) -> None:
+    check_writable_dir(out)  # before any work: a typo in --out costs nothing
     from .convergence import SWEEPS, plot_sweep, summary, with_learning
     from .pipeline import pipeline_session, records_theta, run_remote
 
@@ -183,6 +186,7 @@ def obstacles(
         "--scenario", help="obstacle scenarios (default: the four shipped)")] = None,
 ) -> None:
     """Virtual and physical obstacles: the learned policy avoids blocked moves and still finds the goal."""
+    check_writable_dir(out)  # before any work: a typo in --out costs nothing
     from tendril.core.feature_table import FeatureTableEnv
     from tendril.core.qac import default_start
     from tendril.robot_sim.scene import TendrilScene
@@ -222,6 +226,7 @@ def reuse(
         "--patience", min=1, help="(b): iterations without policy change to stop")] = 100,
 ) -> None:
     """Policy reuse: (a) steps to the goal, stored vs untrained; (b) after the goal moved, warm vs cold start."""
+    check_writable_dir(out)  # before any work: a typo in --out costs nothing
     from tendril.core.qac import default_start
     from tendril.learner.train import train
     from .pipeline import pipeline_session, run_remote
