@@ -4,6 +4,12 @@
 image and the lattice state, actions the lattice's, rewards Eq. 1 computed
 from the image features exactly as the actor-critic learner sees them.
 The scene runs in this process; no Zenoh is involved.
+
+Episodes: the paper's task is a continuing one (Algorithm 1 learns over a fixed
+number of iterations, and staying where the goal is in view keeps paying), so
+the environment never terminates; ``gym.make`` truncates an episode after 200
+steps (``max_episode_steps``). For the search as episodes, wrap it in
+``GoalInView``, which terminates once the camera sees the goal (S_obj > 0).
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tendril.core.features import image_features
-from tendril.core.rewards import reward
+from tendril.core.rewards import reward, sees_goal
 from tendril.files import load_scenario
 
 
@@ -70,6 +76,14 @@ class TendrilEnv(gym.Env):
         i_avg, self._s_obj = image_features(self._image, self.scenario.segmentation)
         obs = {"image": self._image.copy(), "state": int(self.scene.state)}
         return obs, {"valid": valid, "reason": reason, "I_avg": i_avg, "S_obj": self._s_obj}
+
+
+class GoalInView(gym.Wrapper):
+    """The search as episodes: ``terminated`` once the tip camera sees the goal (S_obj > 0)."""
+
+    def step(self, action):
+        obs, r, terminated, truncated, info = self.env.step(action)
+        return obs, r, terminated or bool(sees_goal(info["S_obj"])), truncated, info
 
 
 def register_envs() -> None:

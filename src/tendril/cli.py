@@ -4,12 +4,29 @@ from __future__ import annotations
 
 import importlib
 import sys
+from typing import Annotated
 
 import typer
 from rich.console import Console
 
+from . import __version__
 from .errors import InputError
 
+
+def _hide_flag_types() -> None:
+    """typer (0.29) prints "<bool>" beside every flag, though a flag takes no value: print nothing there."""
+    option = getattr(getattr(typer, "core", None), "TyperOption", None)
+    shown = getattr(option, "display_type_rich", None)
+    if shown is None:  # another typer: nothing to hide
+        return
+
+    def display_type_rich(self, ctx):
+        return None if getattr(self, "is_flag", False) else shown(self, ctx)
+
+    option.display_type_rich = display_type_rich
+
+
+_hide_flag_types()
 app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
@@ -27,6 +44,18 @@ COMMAND_MODULES = (
     "tendril.health",
     "tendril.security.cli",
 )
+
+
+def _print_version(wanted: bool) -> None:
+    if wanted:
+        print(f"tendril {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                                                help="Print the version and exit.")] = False) -> None:
+    pass
 
 
 for name in COMMAND_MODULES:

@@ -29,7 +29,7 @@ from typing import Any
 
 import zenoh
 
-from .errors import InputError
+from .errors import InputError, Unreachable
 from .wire import DEFAULT_ROUTER_ENDPOINT
 
 MODES = ("client", "peer", "router")
@@ -206,7 +206,8 @@ def open_document(document: dict[str, Any], source: Path | str | None = None) ->
         hint = "; is a router running there? (`tendril router --listen ENDPOINT`)" if mode == "client" else ""
         if any(e.startswith("tls/") for e in used) and mode == "client":
             hint += "; with tls/, check the certificate, key and CA in the --zenoh-config file"
-        raise InputError(f"zenoh {mode} cannot {where}: {_brief(exc)}{hint}") from None
+        failure = Unreachable if mode == "client" else InputError  # a client's router is not there (exit 3)
+        raise failure(f"zenoh {mode} cannot {where}: {_brief(exc)}{hint}") from None
 
 
 def _brief(exc: Exception) -> str:

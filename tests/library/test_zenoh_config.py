@@ -106,7 +106,7 @@ def test_the_environment_names_the_file_too(tmp_path):
     path = write(tmp_path, json.dumps({"connect": {"endpoints": ["tcp/127.0.0.1:1"]}}))
     result = subprocess.run([sys.executable, "-m", "tendril", "health", "learner", "--timeout", "0.5"],
                             capture_output=True, text=True, env={"TENDRIL_ZENOH_CONFIG": str(path), "PATH": ""})
-    assert result.returncode == 2
+    assert result.returncode == 3  # the router it names does not answer
     assert "tcp/127.0.0.1:1" in result.stderr
 
 

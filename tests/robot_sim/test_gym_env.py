@@ -46,3 +46,19 @@ def test_spatial_env_registered():
         assert np.isfinite(env.step(env.action_space.sample())[1])
     finally:
         env.close()
+
+
+def test_the_task_continues_and_goal_in_view_makes_it_episodic(planar_env):
+    from tendril.robot_sim.gym_env import GoalInView
+
+    assert planar_env.spec.max_episode_steps == 200  # truncated there; never terminated by the env itself
+    planar_env.reset(seed=0, options={"state": 3})
+    *_, terminated, truncated, info = planar_env.step(2)  # into S9: the goal is in view
+    assert info["S_obj"] > 0 and not terminated and not truncated
+    episodic = GoalInView(planar_env)
+    episodic.reset(seed=0, options={"state": 3})
+    *_, terminated, _, info = episodic.step(3)  # S4 -> left, away from the goal
+    assert info["S_obj"] == 0 and not terminated
+    episodic.reset(seed=0, options={"state": 3})
+    *_, terminated, _, info = episodic.step(2)
+    assert info["S_obj"] > 0 and terminated

@@ -129,7 +129,6 @@ def test_snapshot_writes_features_and_mosaic(tmp_path):
         (["sim", "--scenario", "nowhere"], {}, "no scenario 'nowhere'"),
         (["sim", "--seed", "lucky"], {}, "Invalid value for '--seed'"),
         (["sim"], {"TENDRIL_DELAY_MS": "-5"}, "delay_ms"),
-        (["sim", "--connect", "tcp/127.0.0.1:{port}"], {"TENDRIL_CONNECT_TIMEOUT_S": "0.2"}, "cannot connect"),
         (["router", "--listen", "nowhere"], {}, "endpoint 'nowhere'"),
         (["snapshot", "--scenario", "planar"], {}, "--out"),
     ],
@@ -141,3 +140,10 @@ def test_bad_flags_exit_2_with_a_message_and_no_traceback(free_port, args, env, 
     assert done.returncode == 2, done.stderr
     assert message in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_router_that_is_not_there_exits_3_with_a_message_and_no_traceback(free_port):
+    done = subprocess.run([str(BIN / "tendril"), "sim", "--connect", f"tcp/127.0.0.1:{free_port()}"],
+                          capture_output=True, text=True, timeout=30, env={**os.environ, "TENDRIL_CONNECT_TIMEOUT_S": "0.2"})
+    assert done.returncode == 3, done.stderr
+    assert "cannot connect" in done.stderr and "Traceback" not in done.stderr
