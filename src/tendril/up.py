@@ -14,6 +14,7 @@ its own identity, so that one robot cannot speak for another.
 
 from __future__ import annotations
 
+import math
 import os
 import secrets
 import signal
@@ -64,6 +65,22 @@ def up(
         raise typer.Exit(1) from None
 
 
+
+
+def expected_run_s(link, iterations: int, executions: int, robots: int) -> float:
+    """A run's least duration over ``link``: every step waits one round trip, robots work side by side."""
+    return iterations * math.ceil(executions / robots) * 2 * link.delay_ms / 1000
+
+def write_token(data: Path, token: str) -> Path:
+    """The gateway's write token in DATA/api-token, readable by its owner only (made 0600, never wider)."""
+    path = data / "api-token"
+    data.mkdir(parents=True, exist_ok=True)
+    path.unlink(missing_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as out:
+        out.write(token + "\n")
+    return path
+
 def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: int, robots: int, seed: int,
         router_port: int, port: int, data: Path, insecure: bool) -> None:
     from tendril.experiments.report import print_beside_paper
@@ -77,8 +94,15 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
         if port_in_use(p):
             raise InputError(f"port {p} for the {what} is taken (another `tendril up`?); choose another with {flag}")
     console = Console()
+    expected_s = expected_run_s(LINK_PROFILES[link_profile], iterations, executions, robots)
+    if expected_s > 120:
+        Console(stderr=True).print(
+            f"[bold yellow]note:[/] over link {link_profile!r} each step waits a round trip: this run takes about "
+            f"{expected_s / 60:.0f} min ({iterations} iterations x {math.ceil(executions / robots)} execution(s) per "
+            "robot); fewer --iterations or more --robots shorten it", highlight=False)
     url = f"http://127.0.0.1:{port}"
     token = os.environ.get("TENDRIL_API_TOKEN") or secrets.token_urlsafe(24)
+    token_file = write_token(data, token)  # the user's first REST write needs it
     upload_token = secrets.token_urlsafe(24)  # the learner's: it may upload policies and nothing else
     robot_ids = [f"tendril-{k + 1}" for k in range(robots)]
     # each child gets only the secrets its own work needs
@@ -121,6 +145,8 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
             gateway.wait_healthy(60.0, while_waiting=group.check)
         console.print(f"system up in {time.monotonic() - started:.1f} s: router {endpoint}, robots "
                       f"{', '.join(robot_ids)} (link {link_profile}), gateway {url}; logs in {data / 'logs'}")
+        console.print(f"write token for the REST API: in {token_file} (Authorization: Bearer ...; "
+                      "TENDRIL_API_TOKEN chooses one)", highlight=False, soft_wrap=True)
         if not insecure:
             from .secure_plane import OPERATOR_ID
 

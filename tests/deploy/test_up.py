@@ -59,6 +59,14 @@ def test_up_serves_until_ctrl_c_and_the_policy_is_fetched_by_alias(tmp_path):
     assert proc.poll() is None, "".join(lines)
     policy = httpx.get(f"http://127.0.0.1:{port}/deployments/planar/latest", timeout=10).json()
     assert policy["format"] == "tendril.policy/1" and len(policy["theta"]) == 3
+    # the write token is where up says it is, for the owner only, and it opens REST writes
+    token_file = tmp_path / "api-token"
+    assert f"write token for the REST API: in {token_file}" in " ".join("".join(lines).split())
+    assert token_file.stat().st_mode & 0o777 == 0o600
+    bearer = {"Authorization": f"Bearer {token_file.read_text().strip()}"}
+    tagged = httpx.post(f"http://127.0.0.1:{port}/policies/1/tags", json={"tags": ["first"]}, headers=bearer, timeout=10)
+    refused = httpx.post(f"http://127.0.0.1:{port}/policies/1/tags", json={"tags": ["x"]}, timeout=10)
+    assert tagged.status_code < 300 and refused.status_code == 401, (tagged.text, refused.text)
     assert processes_mentioning(str(tmp_path))  # the services are up
     proc.send_signal(signal.SIGINT)
     assert proc.wait(60) == 0
@@ -76,3 +84,12 @@ def test_a_slow_lossy_link_gives_the_same_policy(tmp_path):
         results[profile] = run_policy(data)
     assert results["gateway-fast"]["theta"] == results["none"]["theta"]
     assert results["gateway-fast"]["w"] == results["none"]["w"]
+
+
+def test_a_long_link_is_announced_with_the_runs_expected_duration():
+    from tendril.link import LINK_PROFILES
+    from tendril.up import expected_run_s
+
+    # the gateway link's 1.3 s one way: 1500 iterations of 2 executions per robot wait 2 x 1500 round trips
+    assert expected_run_s(LINK_PROFILES["gateway"], 1500, 4, 2) == 1500 * 2 * 2 * 1.3
+    assert expected_run_s(LINK_PROFILES["none"], 1500, 4, 2) == 0.0
