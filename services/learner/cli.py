@@ -14,8 +14,13 @@ from tendril.options import Connect, ZenohConfig
 
 
 def configure_logging(verbose: bool = False) -> None:
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
+    """Routine events (a run finished, resumed, cancelled) at INFO, shown; what needs a look at WARNING;
+    --verbose adds DEBUG, and the HTTP client's line per request."""
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    if not verbose:
+        for chatty in ("httpx", "httpcore"):
+            logging.getLogger(chatty).setLevel(logging.WARNING)
 
 
 def train(

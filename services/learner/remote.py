@@ -172,7 +172,7 @@ class RemoteExecution:
                 info = self.client.info(timeout_s=1.0)
                 # the robot's link may have changed while it was away: time resends by the new one
                 self.client.retransmit_s = retransmit_after(info.link)
-                log.warning("robot %s is back; resynchronising at state %s", self.robot,
+                log.info("robot %s is back; resynchronising at state %s", self.robot,
                             None if self.agent is None else self.agent.state)
                 return
             except (NoReply, InputError, zenoh.ZError):  # not back yet

@@ -113,7 +113,7 @@ class LearnerService:
         with self._lock:
             run = self._runs.get(run_id)
         if run is not None:
-            log.warning("run %s cancelled", run_id)
+            log.info("run %s cancelled", run_id)
             run.cancel()
 
     def _start(self, job: TrainJob) -> None:
@@ -156,11 +156,11 @@ class LearnerService:
             write_json(self.runs_dir / job.run_id / "policy.json", json.loads(policy.model_dump_json()))
             policy_id = self.uploader.upload(policy)
             status("succeeded", total, total, policy_id=policy_id)
-            log.warning("run %s finished: theta %s, policy %s", job.run_id, np.round(policy.theta, 3).tolist(),
+            log.info("run %s finished: theta %s, policy %s", job.run_id, np.round(policy.theta, 3).tolist(),
                         policy_id)
         except Cancelled:
             if self._closing:  # the learner stops, not the run: it resumes at the next start
-                log.warning("run %s paused; it resumes when the learner starts again", job.run_id)
+                log.info("run %s paused; it resumes when the learner starts again", job.run_id)
                 keep_job = True
             else:
                 status("cancelled", 0, total)
@@ -182,7 +182,7 @@ class LearnerService:
             except ValueError:
                 log.error("ignoring unreadable job file %s", path)
                 continue
-            log.warning("resuming run %s after a restart", job.run_id)
+            log.info("resuming run %s after a restart", job.run_id)
             self._start(job)
 
 

@@ -51,6 +51,10 @@ def test_a_job_runs_to_a_policy_with_progress(session, learner):
     assert policy.provenance.run_id == "job-1" and policy.provenance.executions == 2
     seen = {name for name, s in zip(policy.table.states, policy.memory.S_obj) if s is not None}
     assert set(policy.thumbnails) == seen  # the robot's view of every state the learner saw
+    # a run that ends well is a routine event: logged, and at INFO, not as a warning
+    lines = [line for line in (learner.parent / "logs" / "learner.log").read_text().splitlines() if "job-1" in line]
+    assert any("INFO: run job-1 finished" in line for line in lines), lines
+    assert not any("WARNING" in line for line in lines), lines
 
 
 def test_bad_jobs_are_refused_and_the_learner_keeps_serving(session, learner):
