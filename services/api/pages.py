@@ -29,7 +29,18 @@ def badges(labels: Labels) -> str:
         f'<span class="badge">{escape(t)}</span>' for t in labels.tags)
 
 
-def policy_list(rows: list[tuple[PolicyMeta, Labels]]) -> str:
+def not_found_page(what: str) -> str:
+    """A 404 a person reads: what is missing, and the way back."""
+    return page("Not found", f'<h1>Not found</h1><p class="empty">{escape(what)} is not stored here. '
+                             '<a href="/">All policies</a></p>')
+
+
+def policy_list(rows: list[tuple[PolicyMeta, Labels]], filters: dict[str, str] | None = None) -> str:
+    filters = {k: v for k, v in (filters or {}).items() if v}
+    if not rows and filters:
+        wanted = ", ".join(f"{escape(k)} <code>{escape(v)}</code>" for k, v in filters.items())
+        body = f'<h1>Policies</h1><p class="empty">No policy with {wanted}. <a href="/">All policies</a></p>'
+        return page("Policies", body)
     if not rows:
         body = ('<h1>Policies</h1><p class="empty">No policy is stored yet. A learner uploads one with '
                 '<code>POST /policies</code>.</p>')

@@ -47,6 +47,17 @@ def test_the_empty_registry_says_so(client):
     assert "No policy is stored yet" in client.get("/").text
 
 
+def test_an_empty_filter_says_what_it_filtered_and_a_missing_policy_is_a_page(client):
+    upload(client, train_policy(seed=1))  # planar only
+    empty = client.get("/", params={"scenario": "spatial"})
+    assert empty.status_code == 200 and "No policy is stored yet" not in empty.text
+    assert "No policy with scenario <code>spatial</code>" in empty.text and 'href="/"' in empty.text
+    missing = client.get("/ui/policies/999")
+    assert missing.status_code == 404 and missing.headers["content-type"].startswith("text/html")
+    assert "Policy 999 is not stored here" in missing.text
+    assert client.get("/policies/999").headers["content-type"].startswith("application/json")  # the API stays JSON
+
+
 def test_the_policy_page_draws_the_planar_graph(client):
     policy = train_policy(iterations=1500, starts=tuple(range(15)))
     html = client.get(f"/ui/policies/{upload(client, policy)}").text

@@ -13,9 +13,9 @@ from tendril.policy_file import PolicyFile
 
 from tendril.api.auth import require_read
 from tendril.api.deps import registry
-from tendril.api.pages import policy_list, policy_page
+from tendril.api.pages import not_found_page, policy_list, policy_page
 from tendril.api.schemas import MAX_ID, RobotId, ScenarioName, TagName
-from tendril.api.storage import Registry
+from tendril.api.storage import NotFound, Registry
 
 router = APIRouter(include_in_schema=False, dependencies=[Depends(require_read)], default_response_class=HTMLResponse)
 PAGE_SIZE = 200
@@ -25,13 +25,17 @@ PAGE_SIZE = 200
 def index(reg: Annotated[Registry, Depends(registry)], scenario: ScenarioName | None = None,
           robot: RobotId | None = None, tag: TagName | None = None) -> HTMLResponse:
     metas = reg.policies.list(scenario, robot, tag, PAGE_SIZE, 0)
-    return HTMLResponse(policy_list([(m, reg.policies.labels(m.id)) for m in metas]))
+    filters = {"scenario": scenario, "robot": robot, "tag": tag}
+    return HTMLResponse(policy_list([(m, reg.policies.labels(m.id)) for m in metas], filters))
 
 
 @router.get("/ui/policies/{policy_id}")
 def policy(policy_id: Annotated[int, Path(ge=1, le=MAX_ID)],
            reg: Annotated[Registry, Depends(registry)]) -> HTMLResponse:
-    stored = reg.policies.get(policy_id)
+    try:
+        stored = reg.policies.get(policy_id)
+    except NotFound:
+        return HTMLResponse(not_found_page(f"Policy {policy_id}"), status_code=404)
     parsed = PolicyFile.model_validate_json(stored.body)
     return HTMLResponse(policy_page(stored.meta, reg.policies.labels(policy_id), parsed))
 
