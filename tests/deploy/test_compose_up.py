@@ -70,7 +70,10 @@ class Stack:
         return time.monotonic() - start
 
     def http(self) -> httpx.Client:
-        return httpx.Client(base_url=self.url, headers={"Authorization": f"Bearer {self.token}"}, timeout=30)
+        # a new connection per request: behind docker-proxy a keep-alive connection the gateway has
+        # closed while idle still looks open, and the next request on it meets "Server disconnected"
+        return httpx.Client(base_url=self.url, headers={"Authorization": f"Bearer {self.token}"}, timeout=30,
+                            limits=httpx.Limits(max_keepalive_connections=0))
 
 
 @pytest.fixture(scope="module")
