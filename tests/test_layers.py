@@ -54,3 +54,10 @@ def test_every_module_of_the_package_has_a_layer():
     found |= {f"tendril.{p.parent.name}" for p in top.glob("*/__init__.py")}
     found |= {f"tendril.{name.split('.')[1]}" for name in PYPROJECT["tool"]["setuptools"]["package-dir"] if "." in name}
     assert found - placed == set(), "modules with no layer in pyproject's [tool.importlinter]"
+
+
+def test_imports_across_folders_are_absolute():
+    """A relative import stays in its folder (`from .x`); `from ..x` hides which layer it reaches."""
+    upward = [f"{path.relative_to(REPO)}:{n}" for top in ("src", "services") for path in (REPO / top).rglob("*.py")
+              for n, line in enumerate(path.read_text().splitlines(), 1) if line.lstrip().startswith("from ..")]
+    assert upward == []

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from ..schemas import RESERVED_ALIASES
+from tendril.api.schemas import RESERVED_ALIASES
+
 from .db import Conflict, Database, NotFound, now
 from .policies import PolicyStore
 

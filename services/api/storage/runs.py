@@ -6,7 +6,8 @@ import sqlite3
 import uuid
 from dataclasses import dataclass
 
-from ..schemas import RunRequest, RunSpec
+from tendril.api.schemas import RunRequest, RunSpec
+
 from .db import Conflict, Database, NotFound, now
 
 MAX_ERROR_CHARS = 4000

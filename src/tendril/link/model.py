@@ -15,7 +15,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 from pydantic.fields import FieldInfo
 
-from ..errors import InputError, describe_briefly
+from tendril.errors import InputError, describe_briefly
 
 # A reordered message waits one more delay_ms, and at least this long, so that
 # reordering still shows on a link whose delay is (near) zero.
