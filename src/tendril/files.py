@@ -163,6 +163,34 @@ def check_writable_file(path: Path, what: str = "--out") -> Path:
     return path
 
 
+def write_new(path: Path, data: bytes, mode: int) -> None:
+    """Write ``data`` to ``path`` through a file created with ``mode``, never wider at any moment.
+
+    The temporary file is opened with O_EXCL and ``mode`` (so a private key is
+    never readable by others, not even between creation and a chmod), then
+    renamed over ``path``: a reader sees the old file or the new, never half.
+    """
+    fd, tmp = -1, ""
+    for attempt in range(100):
+        tmp = str(path.with_name(f".{path.name}.{os.getpid()}.{attempt}.tmp"))
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+            break
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    else:
+        raise InputError(f"cannot create a temporary file beside {path}")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def write_json(path: Path, data: object) -> None:
     """Write JSON atomically: a reader sees the old file or the new one, never half."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -27,6 +27,7 @@ import typer
 from rich.console import Console
 
 from .errors import InputError
+from .files import write_new
 
 if TYPE_CHECKING:  # imported where they are used, so that `tendril --help` stays fast
     from .gateway_client import GatewayClient
@@ -73,13 +74,10 @@ def expected_run_s(link, iterations: int, executions: int, robots: int) -> float
 
 def write_token(data: Path, token: str) -> Path:
     """The gateway's write token in DATA/api-token, readable by its owner only (made 0600, never wider)."""
-    path = data / "api-token"
     data.mkdir(parents=True, exist_ok=True)
-    path.unlink(missing_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as out:
-        out.write(token + "\n")
-    return path
+    write_new(data / "api-token", (token + "\n").encode(), 0o600)
+    return data / "api-token"
+
 
 def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: int, robots: int, seed: int,
         router_port: int, port: int, data: Path, insecure: bool) -> None:

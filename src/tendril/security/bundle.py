@@ -18,6 +18,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from tendril.errors import InputError
+from tendril.files import write_new
 from tendril.zenoh_config import merge, read_config_file
 from .acl import router_access_control
 from .certs import (
@@ -25,7 +26,6 @@ from .certs import (
     FLEET,
     INDEX,
     Identity,
-    _write_new,
     file_stem,
     identities,
     init_ca,
@@ -56,9 +56,9 @@ def bundle(pki: Path, identity: str, out: Path, *, sans: Iterable[str] = (), acl
     found = current_identity(pki, role, name, sans)
     out.mkdir(parents=True, exist_ok=True)
     stem = file_stem(role, name)
-    _write_new(out / CA_CERT, (pki / CA_CERT).read_bytes(), 0o644)
-    _write_new(out / f"{stem}.crt", found.cert.read_bytes(), 0o644)
-    _write_new(out / f"{stem}.key", found.key.read_bytes(), 0o600)
+    write_new(out / CA_CERT, (pki / CA_CERT).read_bytes(), 0o644)
+    write_new(out / f"{stem}.crt", found.cert.read_bytes(), 0o644)
+    write_new(out / f"{stem}.key", found.key.read_bytes(), 0o600)
     config = tls_config(None, found, listen=role == "router")
     if acl:
         config = merge(config, router_access_control(role, identities(pki)))

@@ -24,7 +24,6 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import json
-import os
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -38,6 +37,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from tendril.errors import InputError
+from tendril.files import write_new
 from tendril.wire import check_robot_id
 
 ROLES = ("router", "robot", "learner", "gateway", "operator", "observer")
@@ -112,34 +112,6 @@ def _now() -> datetime.datetime:
     return datetime.datetime.now(datetime.timezone.utc)
 
 
-def _write_new(path: Path, data: bytes, mode: int) -> None:
-    """Write ``data`` to ``path`` through a file created with ``mode``, never wider at any moment.
-
-    The temporary file is opened with O_EXCL and ``mode`` (so a private key is
-    never readable by others, not even between creation and a chmod), then
-    renamed over ``path``: a reader sees the old file or the new, never half.
-    """
-    fd, tmp = -1, ""
-    for attempt in range(100):
-        tmp = str(path.with_name(f".{path.name}.{os.getpid()}.{attempt}.tmp"))
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-            break
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
-    else:
-        raise InputError(f"cannot create a temporary file beside {path}")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
     return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                              serialization.NoEncryption())
@@ -186,8 +158,8 @@ def init_ca(directory: Path | str, *, force: bool = False, days: int = CA_DAYS) 
         .sign(key, hashes.SHA256())
     )
     # the key first: a ca.crt without its key would look like a usable CA
-    _write_new(out / CA_KEY, _key_pem(key), 0o600)
-    _write_new(out / CA_CERT, cert.public_bytes(serialization.Encoding.PEM), 0o644)
+    write_new(out / CA_KEY, _key_pem(key), 0o600)
+    write_new(out / CA_CERT, cert.public_bytes(serialization.Encoding.PEM), 0o644)
     return out / CA_CERT
 
 
@@ -274,9 +246,9 @@ def issue(directory: Path | str, role: str, name: str, sans: Iterable[str] = (),
         .sign(ca_key, hashes.SHA256())
     )
     if elsewhere:
-        _write_new(out / CA_CERT, ca_pem, 0o644)
-    _write_new(identity.key, _key_pem(key), 0o600)
-    _write_new(identity.cert, cert.public_bytes(serialization.Encoding.PEM), 0o644)
+        write_new(out / CA_CERT, ca_pem, 0o644)
+    write_new(identity.key, _key_pem(key), 0o600)
+    write_new(identity.cert, cert.public_bytes(serialization.Encoding.PEM), 0o644)
     _record(out, identity, [str(e.value) for e in san_entries], not_after)
     return identity
 
@@ -301,7 +273,7 @@ def _record(out: Path, identity: Identity, sans: list[str], not_after: datetime.
              "cert": identity.cert.name, "key": identity.key.name, "sans": sans,
              "not_after": not_after.isoformat(timespec="seconds")}
     entries = [e for e in _read_index(out) if e.get("common_name") != identity.common_name] + [entry]
-    _write_new(out / INDEX, (json.dumps({"identities": entries}, indent=2) + "\n").encode(), 0o644)
+    write_new(out / INDEX, (json.dumps({"identities": entries}, indent=2) + "\n").encode(), 0o644)
 
 
 def identities(directory: Path | str) -> list[Identity]:
@@ -372,5 +344,5 @@ def write_zenoh_config(path: Path | str, config: Mapping[str, Any]) -> Path:
     if target.is_dir():
         raise InputError(f"{target} is a directory; give a file name, e.g. {target / 'zenoh.json5'}")
     target.parent.mkdir(parents=True, exist_ok=True)
-    _write_new(target, (json.dumps(config, indent=2) + "\n").encode(), 0o600)
+    write_new(target, (json.dumps(config, indent=2) + "\n").encode(), 0o600)
     return target
