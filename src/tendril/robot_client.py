@@ -28,6 +28,7 @@ from .link import LinkChange, LinkSettings, Scheduler
 from .wire import (
     ALL_ROBOTS_INFO,
     DEFAULT_ROBOT_ID,
+    MAX_COMMAND_BYTES,
     Command,
     ErrorReply,
     Op,
@@ -75,6 +76,7 @@ def decode_png(png: bytes) -> np.ndarray:
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # A robot's info carries its scenario (at most a scenario file's 1 MB) and its lattice's state names.
 MAX_INFO_BYTES = 4_000_000
+MAX_ERROR_CHARS = 500  # of a robot's error reply, as it is passed on
 
 
 def parse_robot_info(data: bytes) -> RobotInfo:
@@ -165,7 +167,8 @@ class RobotClient:
     def link(self, change: LinkChange | None = None, timeout_s: float = 5.0) -> LinkSettings:
         """The robot's link settings, after applying ``change`` if given (InputError if refused)."""
         payload = change.to_json() if change is not None else None
-        return LinkSettings.model_validate_json(self._query(self.keys.link, payload, timeout_s))
+        reply = self._query(self.keys.link, payload, timeout_s)
+        return parse_bounded(LinkSettings, reply, MAX_COMMAND_BYTES, "link reply")
 
     def close(self) -> None:
         """Stop listening; commands still waiting fail with NoReply."""
@@ -228,7 +231,8 @@ def _ask(session: zenoh.Session, key: str, payload: bytes | None, timeout_s: flo
     for reply in session.get(key, payload=payload, timeout=timeout_s):
         if reply.ok is not None:
             return reply.ok.payload.to_bytes()
-        raise InputError(reply.err.payload.to_string())
+        # an error reply ends up in logs and in a run's error: a bounded excerpt of it
+        raise InputError(reply.err.payload.to_bytes()[:MAX_ERROR_CHARS].decode(errors="replace"))
     raise NoReply(f"no answer on {key} within {timeout_s} s")
 
 
@@ -293,7 +297,7 @@ def set_link_profile(session, robots: list[str], profile: str, timeout_s: float 
     for robot in robots:
         key = robot_keys(robot).link
         try:
-            now = LinkSettings.model_validate_json(_ask(session, key, change, timeout_s))
+            now = parse_bounded(LinkSettings, _ask(session, key, change, timeout_s), MAX_COMMAND_BYTES, "link reply")
         except NoReply:
             raise InputError(f"robot {robot!r} does not answer on {key}, so its link cannot be set to "
                              f"{profile!r}: is it running, and may this identity query tendril/*/link "

@@ -91,3 +91,25 @@ def test_a_camera_picture_is_checked_from_its_header_before_it_is_decoded():
         check_camera_png(png.tobytes() + b"\0" * (3 * 64 * 64 + 65 * 1024), 64, 64)
     with pytest.raises(ValueError, match="not a PNG"):
         check_camera_png(b"GIF89a" + b"\0" * 100, 64, 64)
+
+
+def test_a_link_answer_is_bounded_and_an_error_answer_is_cut_short(session):
+    """What the gateway (setting a run's link_profile) and operators read back from a robot's link key."""
+    from tendril.errors import InputError
+    from tendril.link import LinkSettings
+    from tendril.robot_client import MAX_ERROR_CHARS, set_link_profile
+
+    bloated = LinkSettings().to_json()[:-1] + b" " * 10_000 + b"}"  # valid JSON, only too big
+    keys = robot_keys("bloated").link, robot_keys("ranter").link
+    queryables = [session.declare_queryable(keys[0], lambda q: q.reply(keys[0], bloated)),
+                  session.declare_queryable(keys[1], lambda q: q.reply_err(b"x" * 1_000_000))]
+    try:
+        time.sleep(0.5)  # until the router routes queries to them
+        with pytest.raises(InputError, match="link reply: .* bytes, more than"):
+            set_link_profile(session, ["bloated"], "lan", timeout_s=5)
+        with pytest.raises(InputError) as refused:
+            set_link_profile(session, ["ranter"], "lan", timeout_s=5)
+    finally:
+        for queryable in queryables:
+            queryable.undeclare()
+    assert len(str(refused.value)) < MAX_ERROR_CHARS + 300
