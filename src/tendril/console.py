@@ -8,6 +8,7 @@ nothing readable there.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -44,6 +45,7 @@ class PlainProgress:
     def __init__(self, console: Console, every_s: float = PLAIN_EVERY_S, clock=time.monotonic):
         self.console, self.every_s, self.clock = console, every_s, clock
         self.tasks: list[_Task] = []
+        self._lock = threading.Lock()  # a remote run reports from one thread per robot
 
     def __enter__(self) -> PlainProgress:
         return self
@@ -59,14 +61,15 @@ class PlainProgress:
         return len(self.tasks) - 1
 
     def update(self, task_id: int, completed: float | None = None, advance: float | None = None, **_) -> None:
-        task = self.tasks[task_id]
-        if completed is not None:
-            task.completed = completed
-        if advance is not None:
-            task.completed += advance
-        done = task.total is not None and task.completed >= task.total
-        if done or self.clock() - task.said >= self.every_s:
-            self._say(task)
+        with self._lock:
+            task = self.tasks[task_id]
+            if completed is not None:  # threads may report out of order: the count only grows
+                task.completed = max(task.completed, completed)
+            if advance is not None:
+                task.completed += advance
+            done = task.total is not None and task.completed >= task.total
+            if (done and task.last_said != task.completed) or (not done and self.clock() - task.said >= self.every_s):
+                self._say(task)
 
     def _say(self, task: _Task) -> None:
         now = self.clock()

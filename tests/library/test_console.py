@@ -34,3 +34,33 @@ def test_outside_a_terminal_plain_lines_come_now_and_then_with_time_left():
     assert lines[1] == "training: 20/100 (20 %), 10 s, about 40 s left"
     assert lines[-1] == "training: 100/100 (100 %), 50 s"
     assert len(lines) == 6  # the start, at 10, 20, 30 and 40 s, the end: not one line per update
+
+
+def test_plain_lines_stay_one_per_interval_when_threads_report_at_once():
+    """A remote run reports from a thread per robot: one line per interval, and the end said once."""
+    import threading
+    import time
+
+    class SlowFile(io.StringIO):  # printing takes time, as on a real terminal or pipe
+        def write(self, text):
+            time.sleep(0.002)
+            return super().write(text)
+
+    now = [0.0]
+    console = Console(file=SlowFile(), force_terminal=False, width=200)
+    with PlainProgress(console, every_s=10.0, clock=lambda: now[0]) as bar:
+        task = bar.add_task("training", total=4000)
+        now[0] = 11.0
+
+        def report(offset):
+            for step in range(offset, 4001, 4):
+                bar.update(task, completed=step)
+
+        threads = [threading.Thread(target=report, args=(k,)) for k in range(1, 5)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    lines = console.file.getvalue().splitlines()
+    assert len(lines) == 3, lines  # the start, one at 11 s, the end
+    assert lines[-1].startswith("training: 4000/4000 (100 %)")
