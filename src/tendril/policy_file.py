@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from . import __version__
 from tendril.core.features import FeatureMemory
 from tendril.core.qac import policy_table
+from tendril.core.tables import merged_memory
 from tendril.core.scenario import Scenario
 from .wire import check_robot_id
 
@@ -183,18 +184,6 @@ def history_iterations(points: int, iterations: int) -> list[int]:
     return history_indices(runs, points).tolist()
 
 
-def merged_memory(memories: list[FeatureMemory]) -> FeatureMemory:
-    """What the executions together observed (features agree across executions of one scene)."""
-    first = memories[0]
-    merged = FeatureMemory(first.seen.copy(), first.i_avg.copy(), first.s_obj.copy(), first.blocked.copy())
-    for mem in memories[1:]:
-        new = mem.seen & ~merged.seen
-        merged.i_avg[new], merged.s_obj[new] = mem.i_avg[new], mem.s_obj[new]
-        merged.seen |= mem.seen
-        merged.blocked |= mem.blocked
-    return merged
-
-
 def history_indices(total: int, keep: int = MAX_THETA_HISTORY) -> np.ndarray:
     """Which of ``total`` points of a history a policy file keeps: all of them when there are at
     most ``keep``, else ``keep`` points spread evenly, point k being rint(k * (total - 1) / (keep - 1)),
@@ -215,8 +204,8 @@ def build_policy_file(scenario: Scenario, thetas: np.ndarray, ws: np.ndarray, me
     history_indices: every point when there are that few, else evenly spread ones, first and last kept.
     """
     lat = scenario.lattice()
-    tables = np.stack([policy_table(lat, m, t) for m, t in zip(memories, thetas)])
     mem = merged_memory(memories)
+    tables = policy_table(lat, mem, np.asarray(thetas))  # Table I's scene reading (core/tables.py)
     rows = np.zeros((0, 3)) if theta_history is None else np.asarray(theta_history, dtype=float)
     history = [tuple(map(float, row)) for row in rows[history_indices(len(rows))]]
     return PolicyFile(

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from tendril.core.tables import scene_tables
 from tendril.core.vectorized import train_vectorized
 from tendril.policy_file import PolicyFile, Provenance, build_policy_file
 
@@ -23,7 +24,8 @@ def test_policy_file_round_trips_and_reproduces_the_table(planar, paper_env):
     res, policy = make_policy(planar, paper_env)
     back = PolicyFile.model_validate(json.loads(policy.model_dump_json()))
     assert back == policy
-    assert np.allclose(np.asarray(back.table.percent), res.policy_tables(planar.lattice()).mean(0).T * 100, atol=1e-3)
+    scene = scene_tables(planar.lattice(), res.memory, res.theta)  # Table I's scene reading
+    assert np.allclose(np.asarray(back.table.percent), scene.mean(0).T * 100, atol=1e-3)
     assert back.probabilities().shape == (15, 6)
     assert len(back.theta_history) == 301
 

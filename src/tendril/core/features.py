@@ -82,7 +82,10 @@ def state_action_features(lattice: Lattice, memory: FeatureMemory, state: np.nda
     ``state`` has the memory's batch shape; the result is (..., n_actions, 3).
     B = 1 for a move off the lattice (known from the lattice) or one the robot
     reported invalid; such a move changes nothing, so its deltas are 0. An
-    unobserved neighbour counts as no change, [0, 0, 0].
+    unobserved neighbour counts as no change, [0, 0, 0]. The current state's
+    own features are the memory's: a robot deciding in ``state`` has just seen
+    it, so during learning it is always observed; were it not, every delta is
+    0 (nothing is known to change), never a neighbour's absolute value.
     """
     state = np.asarray(state)
     n_states = memory.seen.shape[-1]
@@ -92,7 +95,8 @@ def state_action_features(lattice: Lattice, memory: FeatureMemory, state: np.nda
     target = lattice.neighbours[state]  # (..., A)
     boundary = (target == OFF_LATTICE) | memory.blocked.reshape(-1, lattice.n_actions)[here]
     there = row[..., None] + np.where(target == OFF_LATTICE, state[..., None], target)
-    seen = memory.seen.reshape(-1)[there] & ~boundary
+    seen_flat = memory.seen.reshape(-1)
+    seen = seen_flat[there] & seen_flat[here][..., None] & ~boundary
 
     def delta(values: np.ndarray) -> np.ndarray:
         flat = values.reshape(-1)

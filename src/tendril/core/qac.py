@@ -179,8 +179,16 @@ def state_policy(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray, sta
     return softmax_policy(phi, theta, stay_weight(lattice.stay_actions, memory.s_obj[state])), phi
 
 
-def policy_table(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray) -> np.ndarray:
-    """pi(a|s) for every state, (..., n_states, n_actions), for a memory of any batch shape."""
+def policy_table(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray,
+                 here: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """pi(a|s) for every state, (..., n_states, n_actions), for a memory of any batch shape.
+
+    ``here`` is (I_avg, S_obj) of every state as the robot sees it on being
+    there, (n_states,) each: the policy in state s then uses s's own features
+    even where the execution never visited s (docs/interpretation.md, "the
+    table"), and the memory for its neighbours. Without it, an unvisited
+    state's moves all count as no change.
+    """
     n = lattice.n_states
     batch = memory.seen.shape[:-1]
 
@@ -190,9 +198,16 @@ def policy_table(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray) -> 
 
     spread = FeatureMemory(per_state(memory.seen), per_state(memory.i_avg), per_state(memory.s_obj),
                            per_state(memory.blocked))
+    s_obj_here = memory.s_obj
+    if here is not None:
+        diagonal = np.eye(n, dtype=bool)
+        i_here, s_here = (np.broadcast_to(np.asarray(v, np.float64), (n,)) for v in here)
+        spread = FeatureMemory(spread.seen | diagonal, np.where(diagonal, i_here[:, None], spread.i_avg),
+                               np.where(diagonal, s_here[:, None], spread.s_obj), spread.blocked)
+        s_obj_here = np.broadcast_to(s_here, batch + (n,))
     states = np.broadcast_to(np.arange(n), batch + (n,))
     phi = state_action_features(lattice, spread, states)
-    return softmax_policy(phi, np.asarray(theta)[..., None, :], stay_weight(lattice.stay_actions, memory.s_obj))
+    return softmax_policy(phi, np.asarray(theta)[..., None, :], stay_weight(lattice.stay_actions, s_obj_here))
 
 
 def train_offline(lattice: Lattice, env, learning: Learning, seed: int, execution: int, start_state: int,

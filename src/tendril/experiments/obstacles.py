@@ -16,7 +16,7 @@ from tendril.core.features import FeatureMemory
 from tendril.core.lattice import OFF_LATTICE
 from tendril.core.policy import sample_action
 from tendril.core.qac import policy_table
-from tendril.policy_file import merged_memory
+from tendril.core.tables import merged_memory
 
 OBSTACLE_SCENARIOS = ("planar-virtual", "planar-obstacle", "spatial-virtual", "spatial-obstacle")
 
