@@ -47,6 +47,7 @@ class TendrilScene:
         self._body_links = set(self._robot.body_links)
         self._camera = world.mount_tip_camera(self._robot, scenario)
         self._goal = world.add_goal(self._scene, scenario.goal, scenario.world.goal_light)
+        self._room = [] if scenario.world.room is None else world.add_room(self._scene, scenario.world.room)
         self._obstacles = [self._add_obstacle_actor(o) for o in scenario.obstacles]
         self._forbidden = set(scenario.virtual_state_indices())
         self._images: dict[int, np.ndarray] = {}

@@ -1,11 +1,10 @@
 """Outside views of the simulated robot, for documentation (docs/scene_view.png).
 
-The tip camera sees a dark world; to show the robot itself, an outside camera
-on +y looks towards -y (the paper's view: +x on the viewer's left), with a
-directional light from the camera's side added for the picture only and
-removed after, so the scene's tip pictures are unaffected. The background
-stays dark (SAPIEN draws the ambient colour there), which keeps the 1 cm thin
-robot visible.
+To show the robot itself, an outside camera on +y looks towards -y (the
+paper's view: +x on the viewer's left), with a directional light from the
+camera's side added for the picture only and removed after, so the scene's
+tip pictures are unaffected. Behind the robot are the room's far walls
+(docs/world.md): bright above the horizon, dark below.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ import numpy as np
 import sapien
 from sapien.wrapper.articulation_builder import LinkBuilder
 
-from tendril.core.scenario import Box, Capsule, Goal, Obstacle, Scenario, Sphere
+from tendril.core.scenario import Box, Capsule, Goal, Obstacle, Room, Scenario, Sphere
 
 from . import kinematics
 
@@ -108,6 +108,40 @@ def add_goal(scene: sapien.Scene, goal: Goal, strength: float) -> sapien.Entity:
     entity.pose = sapien.Pose(list(goal.position_m))
     scene.add_entity(entity)
     return entity
+
+
+def add_room(scene: sapien.Scene, room: Room) -> list[sapien.Entity]:
+    """The room as thin visual boxes: emissive ceiling and upper walls, dark floor and lower walls.
+
+    Emissive, not lit: the brightness of a view then depends on where it looks
+    and on nothing else (no shading, no shadows of the robot).
+    """
+    w, t = room.half_width_m, 0.01
+    sky = sapien.render.RenderMaterial(emission=[*room.sky_rgb, 1.0], base_color=[0.0, 0.0, 0.0, 1.0])
+    dark = sapien.render.RenderMaterial(base_color=[*room.floor_rgb, 1.0])
+    lower = (room.horizon_z_m - room.floor_z_m) / 2
+    upper = (room.ceiling_z_m - room.horizon_z_m) / 2
+    panels = [
+        ("room.floor", [w, w, t], [0.0, 0.0, room.floor_z_m - t], dark),
+        ("room.ceiling", [w, w, t], [0.0, 0.0, room.ceiling_z_m + t], sky),
+    ]
+    for side, (x, y) in enumerate([(1, 0), (-1, 0), (0, 1), (0, -1)]):
+        half = [t, w, 0.0] if x else [w, t, 0.0]
+        for name, height, centre, material in (("lower", lower, room.floor_z_m + lower, dark),
+                                               ("upper", upper, room.horizon_z_m + upper, sky)):
+            panels.append((f"room.wall{side}.{name}", [half[0], half[1], height], [x * (w + t), y * (w + t), centre],
+                           material))
+    entities = []
+    for name, half_size, position, material in panels:
+        body = sapien.render.RenderBodyComponent()
+        body.attach(sapien.render.RenderShapeBox(np.array(half_size, np.float32), material))
+        entity = sapien.Entity()
+        entity.name = name
+        entity.add_component(body)
+        entity.pose = sapien.Pose(position)
+        scene.add_entity(entity)
+        entities.append(entity)
+    return entities
 
 
 def add_obstacle(scene: sapien.Scene, obstacle: Obstacle, name: str) -> sapien.Entity:

@@ -25,7 +25,7 @@ def test_planar_configuration_rows_are_proximal(planar):
     # S12 = row 2, column 1: proximal +90 deg, distal -90 deg.
     (b1, p1), (b2, p2) = lat.configuration(11)
     assert np.rad2deg([b1, b2]).tolist() == pytest.approx([90, -90])
-    assert lat.curvatures(11)[0] == pytest.approx(np.pi / 2 / 0.5)
+    assert lat.curvatures(11)[0] == pytest.approx(np.pi / 2 / lat.section_lengths[0])
 
 
 def test_spatial_lattice_size_and_actions(spatial):

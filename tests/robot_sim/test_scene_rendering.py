@@ -25,14 +25,21 @@ def test_exactly_s5_s9_s12_see_the_goal_in_the_papers_order(planar_features):
     assert set(np.flatnonzero(s_obj > 0)) == {S5, S9, S12}
     assert s_obj[S12] > s_obj[S9] > s_obj[S5]
     assert s_obj[S12] == 1.0  # paper: 1.0, 0.36, 0.05
-    assert 0.3 <= s_obj[S9] <= 0.7
-    assert 0.0 < s_obj[S5] <= 0.15
+    assert s_obj[S9] == pytest.approx(0.36, abs=0.03)
+    assert 0.0 < s_obj[S5] <= 0.05
 
 
-def test_seeing_the_bright_goal_raises_the_mean_intensity(planar_features):
+DOWN, UP, HORIZONTAL = (1, 5, 9, 13), (3, 7, 11), (0, 2, 4, 6, 8, 10, 12, 14)
+
+
+def test_the_room_gives_the_papers_brightness_cues(planar_features):
+    """Views that look down see the dark floor, those that look up the sky, horizontal ones half of each."""
     i_avg, s_obj = planar_features.T
-    assert i_avg[S12] > i_avg[S9] > i_avg[S5] > i_avg[S8]
-    assert i_avg.max() < 0.35  # a dark world
+    assert i_avg[list(DOWN)].max() < 0.05
+    assert i_avg[list(UP)].min() > 0.75
+    horizontal = i_avg[list(HORIZONTAL)]
+    assert 0.3 < horizontal.min() and horizontal.max() < 0.45 and horizontal.max() - horizontal.min() < 0.1
+    assert i_avg[S12] > i_avg[S8] and i_avg[S9] > i_avg[S5] > i_avg[S5 - 2]  # the goal is brighter than the sky
 
 
 def test_goal_appears_where_the_tip_pose_projects_it(planar_scene):
@@ -50,7 +57,7 @@ def test_goal_appears_where_the_tip_pose_projects_it(planar_scene):
     expected_col = scenario.camera.width / 2 - focal * left / forward
     assert rows.mean() + 0.5 == pytest.approx(expected_row, abs=1.5)
     assert cols.mean() + 0.5 == pytest.approx(expected_col, abs=1.5)
-    assert expected_row < scenario.camera.height / 2  # tip looks along +x: the goal, higher up, is "up"
+    assert expected_row > scenario.camera.height / 2  # tip looks along +x from above the goal: it is "down"
 
 
 def test_render_is_the_same_with_and_without_the_cache(planar_scene, make_scene):
@@ -113,3 +120,16 @@ def test_missing_vulkan_driver_names_the_fix():
     assert result.returncode != 0
     assert "RenderingUnavailable: no Vulkan device" in result.stderr
     assert "scripts/setup.sh" in result.stderr
+
+
+def test_the_spatial_goal_fills_s_obj_from_five_states(make_scene):
+    """docs/world.md: 14 states see the spatial goal; S49, S64, S79 (one aliased tip), S117 and S131 fill S_obj."""
+    scene = make_scene("spatial")
+    s_obj = []
+    for state in range(scene.lattice.n_states):
+        scene.set_state(state)
+        s_obj.append(image_features(scene.render(), scene.scenario.segmentation)[1])
+    s_obj = np.array(s_obj)
+    names = scene.lattice.state_names
+    assert {names[s] for s in np.flatnonzero(s_obj == 1.0)} == {"S49", "S64", "S79", "S117", "S131"}
+    assert np.count_nonzero(s_obj) == 14

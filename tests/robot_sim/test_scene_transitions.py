@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 
 from tendril.core.scenario import Box, Capsule, Sphere
+from tendril.files import load_scenario
 
 S7, S8, S9 = 6, 7, 8
+# The obstacles below are placed for sections of 0.5 m (the shipped planar robot has 0.7 m ones).
+HALF_METRE = load_scenario("planar").robot.model_dump()
+HALF_METRE["sections"] = [{**section, "length_m": 0.5} for section in HALF_METRE["sections"]]
 # S8 -> S9 bends the distal section from straight up to 90 deg towards +x. Halfway,
 # its tip passes (0.19, 0, 0.95); neither end configuration comes near there.
 SWEPT_BOX = Box(shape="box", position_m=(0.19, 0.0, 0.95), half_size_m=(0.03, 0.03, 0.03))
@@ -17,6 +21,7 @@ NEAR_MISS_BOX = Box(shape="box", position_m=(0.035, 0.0, 0.65), half_size_m=(0.0
 def planar_with(make_scene):
     def make(obstacles=(), states=(), regions=()):
         return make_scene(
+            robot=HALF_METRE,
             obstacles=[o.model_dump() for o in obstacles],
             virtual_obstacles={"states": list(states), "regions": list(regions)},
         )
@@ -72,7 +77,7 @@ def test_checks_leave_the_state_and_the_picture_alone(planar_with):
 
 
 def test_obstacles_added_and_removed_at_run_time(make_scene):
-    scene = make_scene()
+    scene = make_scene(robot=HALF_METRE)
     index = scene.add_obstacle(SWEPT_BOX)
     assert scene.check_transition(S8, S9) == "collision"
     assert scene.scenario.obstacles[index] == SWEPT_BOX
@@ -105,6 +110,7 @@ def test_forbidden_region_at_the_target_is_virtual(planar_with):
 
 def test_tip_pose_does_not_move_the_robot(planar_scene):
     pose = planar_scene.tip_pose(S9)
-    np.testing.assert_allclose(pose[:3, 3], [1 / np.pi, 0.0, 0.5 + 1 / np.pi], atol=2e-3)
+    length = planar_scene.lattice.section_lengths[0]  # a quarter circle of radius 2 L / pi after a straight L
+    np.testing.assert_allclose(pose[:3, 3], [2 * length / np.pi, 0.0, length + 2 * length / np.pi], atol=3e-3)
     np.testing.assert_allclose(pose[:3, 2], [1.0, 0.0, 0.0], atol=1e-9)
     assert planar_scene.state == S8

@@ -26,7 +26,7 @@ def handler():
     from tendril.robot_sim.scene import TendrilScene
 
     data = load_scenario("planar").model_dump()
-    data["obstacles"] = [{"shape": "box", "position_m": [0.3, 0.0, 0.3], "half_size_m": [0.05, 0.05, 0.05]}]
+    data["obstacles"] = [{"shape": "box", "position_m": [0.42, 0.0, 0.42], "half_size_m": [0.07, 0.07, 0.07]}]
     data["virtual_obstacles"] = {"states": ["S7"]}
     scenario = Scenario.model_validate(data)
     scene = TendrilScene(scenario)

@@ -6,7 +6,7 @@ import numpy as np
 from tendril.files import load_feature_table, load_scenario
 from tendril.robot_sim.snapshot import mosaic_grid, write_snapshot
 
-SWEPT_BOX = {"shape": "box", "position_m": (0.19, 0.0, 0.95), "half_size_m": (0.03, 0.03, 0.03)}
+SWEPT_BOX = {"shape": "box", "position_m": (0.266, 0.0, 1.33), "half_size_m": (0.042, 0.042, 0.042)}
 
 
 def test_snapshot_writes_a_table_the_learner_accepts(tmp_path, planar_scene, planar_features):

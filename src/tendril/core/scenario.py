@@ -71,19 +71,19 @@ class Camera(Strict):
     height: int = Field(64, ge=8, le=1024)
     fov_deg: float = Field(60.0, gt=1.0, lt=179.0, description="vertical field of view")
     near_m: float = Field(0.01, gt=0.0)
-    far_m: float = Field(10.0, gt=0.0)
+    far_m: float = Field(50.0, gt=0.0, le=1000.0, description="beyond this nothing renders: keep the room inside")
 
 
 class Goal(Strict):
     position_m: Vec3
     radius_m: float = Field(0.08, gt=0.0, le=2.0)
-    color_rgb: tuple[Unit, Unit, Unit] = (0.1, 0.35, 1.0)
+    color_rgb: tuple[Unit, Unit, Unit] = (0.1, 0.4, 1.0)
 
 
 class Segmentation(Strict):
     """Colour segmentation of the goal in OpenCV's HSV (H 0..179, S and V 0..255)."""
 
-    hsv_low: tuple[int, int, int] = (95, 120, 60)
+    hsv_low: tuple[int, int, int] = (85, 90, 60)
     hsv_high: tuple[int, int, int] = (135, 255, 255)
     min_pixels: int = Field(1, ge=1, description="fewer goal pixels than this count as no goal")
     saturation_fraction: float = Field(0.1, gt=0.0, le=1.0, description="S_obj = 1 at this share of the frame")
@@ -142,9 +142,32 @@ class VirtualObstacles(Strict):
     regions: list[Region] = Field(default_factory=list)
 
 
+class Room(Strict):
+    """The robot's surroundings: a dark floor, dark lower walls, a bright ceiling and upper walls.
+
+    It gives the brightness cues the paper's Table I implies (docs/world.md):
+    a view that looks down sees the dark floor, one that looks up the bright
+    ceiling, a horizontal one half of each. Everything in it is visual only.
+    """
+
+    half_width_m: float = Field(20.0, gt=0.0, le=100.0, description="walls at +-this in x and y, about the base")
+    floor_z_m: float = Field(-0.3, ge=-50.0, le=50.0, description="below the lowest tip")
+    horizon_z_m: float = Field(2.5, ge=-50.0, le=50.0, description="walls are dark below this height, bright above")
+    ceiling_z_m: float = Field(15.0, ge=-50.0, le=100.0)
+    floor_rgb: tuple[Unit, Unit, Unit] = (0.0, 0.0, 0.0)
+    sky_rgb: tuple[Unit, Unit, Unit] = Field((0.65, 0.65, 0.65), description="emitted by the ceiling and upper walls")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Room:
+        if not self.floor_z_m < self.horizon_z_m < self.ceiling_z_m:
+            raise ValueError("need floor_z_m < horizon_z_m < ceiling_z_m")
+        return self
+
+
 class World(Strict):
     ambient_rgb: tuple[Unit, Unit, Unit] = (0.03, 0.03, 0.03)
-    goal_light: float = Field(1.0, ge=0.0, le=100.0, description="emission strength of the goal")
+    goal_light: float = Field(2.5, ge=0.0, le=100.0, description="emission strength of the goal: brighter than the sky")
+    room: Room | None = Field(Room(), description="surroundings with brightness cues; null: an empty dark world")
 
 
 class Learning(Strict):
@@ -173,6 +196,13 @@ class Scenario(Strict):
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
         lattice = self.lattice()
+        room = self.world.room
+        if room is not None:
+            reach = self.robot_length_m + math.hypot(room.half_width_m * math.sqrt(2),
+                                                    max(room.ceiling_z_m, -room.floor_z_m))
+            if reach > self.camera.far_m:
+                raise ValueError(f"the room reaches {reach:.1f} m from the tip, beyond camera.far_m {self.camera.far_m:g}:"
+                                 " its far parts would render black; raise far_m or shrink the room")
         unknown = [s for s in self.virtual_obstacles.states if not _is_state(lattice, s)]
         if unknown:
             raise ValueError(f"virtual_obstacles.states names unknown states {unknown} (valid: S1..S{lattice.n_states})")
