@@ -23,8 +23,9 @@ def test_policy_avoids_blocked_moves_and_still_finds_the_goal(path):
     starts = [s for s in range(lattice.n_states) if s not in scenario.virtual_state_indices()]
     result = train_vectorized(lattice, env, scenario.learning, 0, np.repeat(starts, 2))
     policy, merged = run_policy(lattice, split_memory(result.memory), result.theta)
-    report = obstacle_report(env, policy[None], starts, merged.seen)
-    assert report["blocked_moves"] > 0
+    report = obstacle_report(env, policy[None], starts, merged.seen, met=merged.blocked)
+    assert report["blocked_moves"] > 0 and report["blocked_moves_met"] == report["blocked_moves"]
+    assert report["blocked_probability_max_met"] < 0.01
     assert report["blocked_moves_in_observed_states"] == report["blocked_moves"]
     assert report["blocked_probability_max_all"] < 0.01
     assert report["blocked_tries_per_step"] < 0.01

@@ -22,6 +22,22 @@ def test_planar_through_the_pipeline(tmp_path):
     assert (tmp_path / "logs" / "sim.log").exists()  # the robot service ran as its own process
 
 
+def test_several_seeds_give_their_spread(tmp_path):
+    out = tendril("experiment", "planar", "--out", str(tmp_path / "planar"), "--runs-per-state", "1",
+                  "--iterations", "60", "--robots", "3", "--seed", "0", "--seed", "7")
+    assert "seed 7: 15 runs on 3 robots" in out and "distance from the paper (scene reading)" in out
+    seeds = json.loads((tmp_path / "planar" / "seeds.json").read_text())
+    assert seeds["seeds"] == [0, 7] and len(seeds["distance"]["memory"]["per_seed"]) == 2
+    seven = json.loads((tmp_path / "planar" / "seed-7" / "table.json").read_text())
+    first = json.loads((tmp_path / "planar" / "table.json").read_text())
+    assert seven["percent"] != first["percent"] and first["reading"] == "scene" and "percent_memory" in first
+    tendril("experiment", "spatial", "--out", str(tmp_path / "spatial"), "--runs", "2", "--iterations", "40",
+            "--seed", "0", "--seed", "1", "--seed", "2")
+    spread = json.loads((tmp_path / "spatial" / "seeds.json").read_text())
+    assert spread["seeds"] == [0, 1, 2] and spread["half"] == 20 and spread["last"] == 40
+    assert len(spread["theta_at"]["40"]["per_seed"]) == 3 and len(spread["theta_2_growth_second_half"]["per_seed"]) == 3
+
+
 def test_spatial_and_a_sweep_write_their_figures(tmp_path):
     tendril("experiment", "spatial", "--out", str(tmp_path / "spatial"), "--runs", "2", "--iterations", "40")
     data = json.loads((tmp_path / "spatial" / "theta.json").read_text())

@@ -15,12 +15,15 @@ from tendril.errors import InputError
 from tendril.files import check_writable_dir, load_feature_table, load_scenario, write_json
 from tendril.options import ZenohConfig
 
+from .calibrate import calibrate
+
 
 def planar(
-    out: Annotated[Path, typer.Option("--out", help="folder for table.json and theta.json")],
+    out: Annotated[Path, typer.Option("--out", help="folder for table.json, theta.json and seeds.json")],
     features: Annotated[Path | None, typer.Option(
         "--features", help="feature-table JSON to learn on (offline)")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="base seed; run r uses the stream (seed, r)")] = 0,
+    seeds: Annotated[list[int] | None, typer.Option(
+        "--seed", help="base seed; run r uses the stream (seed, r). Repeat it for the spread over seeds")] = None,
     scenario: Annotated[str, typer.Option("--scenario", help="scenario name or file")] = "planar",
     runs_per_state: Annotated[int, typer.Option("--runs-per-state", min=1, help="runs from each start state")] = 10,
     iterations: Annotated[int | None, typer.Option(
@@ -33,58 +36,80 @@ def planar(
     """Table I: 10 runs from each of the 15 start states, 1500 iterations each; the mean policy.
 
     With --features, learns offline on that feature table; otherwise through the
-    real pipeline (router, robot service, learner as separate processes).
+    real pipeline (router, robot service, learner as separate processes). With
+    several --seed, each seed's table goes to seed-N/ and the first's also to
+    DIR; seeds.json gives the distance from the paper per seed, mean and spread.
     """
     check_writable_dir(out)  # before any work: a typo in --out costs nothing
     from .report import print_beside_paper
-    from .table_protocol import TableResult, mean_policy_percent, protocol_starts
+    from .table_protocol import TableResult, protocol_starts
 
     console = Console()
+    seeds = list(dict.fromkeys(seeds or [0]))
     sc = load_scenario(scenario)
     lattice = sc.lattice()
     steps = iterations or sc.learning.iterations
+    results = []
     if features is None:
-        from .pipeline import pipeline_session, records_policies, records_theta, run_remote
+        from tendril.core.tables import stack_memories
+
+        from .pipeline import pipeline_session, records_memories, records_theta, run_remote
 
         ids = list(robot) if connect and robot else [f"planar-{k}" for k in range(robots)]
         starts = protocol_starts(lattice, runs_per_state).tolist()
-        with (pipeline_session(scenario, ids, connect, log_dir=out / "logs", zenoh_config=zenoh_config) as session,
-          progress_bar(console) as bar):
-            task = bar.add_task(f"{len(starts)} runs on {len(ids)} robots over Zenoh", total=len(starts) * steps)
-            records = run_remote(session, sc, ids, starts, seed, steps, f"planar-{seed}",
-                                 progress=lambda done, total: bar.update(task, completed=done))
-        final, history = records_theta(records)
-        result = TableResult(lattice, mean_policy_percent(lattice, records_policies(sc, records)), final, history, seed)
-        _write_table(out, result, lattice, console, print_beside_paper)
-        return
-    from tendril.core.feature_table import FeatureTableEnv
-    from .table_protocol import run_table_protocol
+        with pipeline_session(scenario, ids, connect, log_dir=out / "logs", zenoh_config=zenoh_config) as session:
+            for seed in seeds:
+                with progress_bar(console) as bar:
+                    task = bar.add_task(f"seed {seed}: {len(starts)} runs on {len(ids)} robots over Zenoh",
+                                        total=len(starts) * steps)
+                    records = run_remote(session, sc, ids, starts, seed, steps, f"planar-{seed}",
+                                         progress=lambda done, total: bar.update(task, completed=done))
+                final, history = records_theta(records)
+                results.append(TableResult.from_runs(lattice, stack_memories(records_memories(records)), final,
+                                                     history, seed))
+    else:
+        from tendril.core.feature_table import FeatureTableEnv
+        from .table_protocol import run_table_protocol
 
-    table = load_feature_table(features)
-    try:
-        env = FeatureTableEnv(lattice, table, sc.virtual_state_indices())
-    except ValueError as exc:
-        raise InputError(f"feature table {features} does not fit scenario {sc.name!r}: {exc}") from None
-    runs = runs_per_state * lattice.n_states
-    with progress_bar(console) as bar:
-        task = bar.add_task(f"{runs} runs in lock-step", total=steps)
-        result = run_table_protocol(lattice, env, sc.learning, seed, runs_per_state, steps,
-                                    progress=lambda t, total: bar.update(task, completed=t) if t % 50 == 0 or t == total else None)
-    _write_table(out, result, lattice, console, print_beside_paper)
+        table = load_feature_table(features)
+        try:
+            env = FeatureTableEnv(lattice, table, sc.virtual_state_indices())
+        except ValueError as exc:
+            raise InputError(f"feature table {features} does not fit scenario {sc.name!r}: {exc}") from None
+        runs = runs_per_state * lattice.n_states
+        for seed in seeds:
+            with progress_bar(console) as bar:
+                task = bar.add_task(f"seed {seed}: {runs} runs in lock-step", total=steps)
+                results.append(run_table_protocol(
+                    lattice, env, sc.learning, seed, runs_per_state, steps,
+                    progress=lambda t, total: bar.update(task, completed=t) if t % 50 == 0 or t == total else None))
+    _write_tables(out, results, lattice, console, print_beside_paper)
 
 
-def _write_table(out: Path, result, lattice, console: Console, print_beside_paper) -> None:
-    write_json(out / "table.json", result.table_json())
-    write_json(out / "theta.json", result.theta_json())
-    if lattice.n_states == 15 and lattice.n_actions == 6:
-        from .table_protocol import table_one_structure
+def _write_tables(out: Path, results: list, lattice, console: Console, print_beside_paper) -> None:
+    from .table_protocol import seeds_summary, table_one_structure
 
-        print_beside_paper(result.percent, console)
-        s = table_one_structure(lattice, result.percent)
-        console.print(f"Table I's structure: stay only in {', '.join(s['stay_states'])}; moves off the lattice "
-                      f"at most {s['max_off_lattice_percent']:.2f} %; moves into S9 or S12 at least "
-                      f"{s['min_into_goal_percent']:.1f} %")
-    console.print(f"wrote {out / 'table.json'} and {out / 'theta.json'}")
+    paper_shaped = lattice.n_states == 15 and lattice.n_actions == 6
+    for k, result in enumerate(results):
+        folders = ([out] if k == 0 else []) + ([out / f"seed-{result.seed}"] if len(results) > 1 else [])
+        for folder in folders:
+            write_json(folder / "table.json", result.table_json())
+            write_json(folder / "theta.json", result.theta_json())
+        if paper_shaped:
+            console.print(f"[bold]seed {result.seed}[/]")
+            print_beside_paper(result.percent, console)
+            s = table_one_structure(lattice, result.percent)
+            console.print(f"Table I's structure: stay only in {', '.join(s['stay_states'])}; moves off the lattice "
+                          f"at most {s['max_off_lattice_percent']:.2f} %; moves into S9 or S12 at least "
+                          f"{s['min_into_goal_percent']:.1f} %")
+    summary = seeds_summary(lattice, results) if paper_shaped else {"seeds": [r.seed for r in results]}
+    write_json(out / "seeds.json", summary)
+    if paper_shaped:
+        for reading in ("scene", "memory"):
+            d = summary["distance"][reading]
+            console.print(f"distance from the paper ({reading} reading): {d['mean']:.2f} +- {d['std']:.2f} points "
+                          f"over seeds {summary['seeds']} ({', '.join(f'{v:.2f}' for v in d['per_seed'])})")
+    console.print(f"wrote {out / 'table.json'}, {out / 'theta.json'} and {out / 'seeds.json'}")
 
 
 def random_start_runs(scenario: str, seed: int, runs: int, iterations: int | None, prefix: str,
@@ -100,8 +125,9 @@ def random_start_runs(scenario: str, seed: int, runs: int, iterations: int | Non
 
 
 def spatial(
-    out: Annotated[Path, typer.Option("--out", help="folder for theta.json and fig4_spatial_theta.png")],
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    out: Annotated[Path, typer.Option("--out", help="folder for theta.json, seeds.json and fig4_spatial_theta.png")],
+    seeds: Annotated[list[int] | None, typer.Option(
+        "--seed", help="base seed; repeat it for the spread over seeds (the figure pools their runs)")] = None,
     runs: Annotated[int, typer.Option("--runs", min=1, help="executions from random start states")] = 5,
     iterations: Annotated[int | None, typer.Option("--iterations", min=1, help="override the scenario's 2000")] = None,
     scenario: Annotated[str, typer.Option("--scenario")] = "spatial",
@@ -111,24 +137,38 @@ def spatial(
 ) -> None:
     """Fig. 4: theta against iteration on the 135-state lattice, mean and spread over 5 runs."""
     check_writable_dir(out)  # before any work: a typo in --out costs nothing
-    from .convergence import plot_convergence, summary
+    from .convergence import plot_convergence, seeds_convergence, summary
     from .pipeline import pipeline_session, records_theta, run_remote
 
     console = Console()
-    sc, steps, starts, ids = random_start_runs(scenario, seed, runs, iterations, "spatial", connect, robot)
-    with (pipeline_session(scenario, ids, connect, log_dir=out / "logs", zenoh_config=zenoh_config) as session,
-          progress_bar(console) as bar):
-        task = bar.add_task(f"{runs} runs on {len(ids)} robots over Zenoh", total=runs * steps)
-        records = run_remote(session, sc, ids, starts, seed, steps, f"spatial-{seed}",
-                             progress=lambda done, total: bar.update(task, completed=done))
-    final, history = records_theta(records)
-    write_json(out / "theta.json", {"scenario": sc.name, "seed": seed, "starts": starts, "beta": sc.learning.beta,
-                                    **summary(history)})
-    plot_convergence(history, out / "fig4_spatial_theta.png",
-                     f"{sc.lattice().n_states} states: theta over {runs} runs (alpha {sc.learning.alpha:g}, "
+    seeds = list(dict.fromkeys(seeds or [0]))
+    histories, all_starts = {}, {}
+    sc, steps, _, ids = random_start_runs(scenario, seeds[0], runs, iterations, "spatial", connect, robot)
+    with pipeline_session(scenario, ids, connect, log_dir=out / "logs", zenoh_config=zenoh_config) as session:
+        for seed in seeds:
+            _, _, starts, _ = random_start_runs(scenario, seed, runs, iterations, "spatial", connect, robot)
+            with progress_bar(console) as bar:
+                task = bar.add_task(f"seed {seed}: {runs} runs on {len(ids)} robots over Zenoh", total=runs * steps)
+                records = run_remote(session, sc, ids, starts, seed, steps, f"spatial-{seed}",
+                                     progress=lambda done, total: bar.update(task, completed=done))
+            histories[seed], all_starts[seed] = records_theta(records)[1], starts
+    first = seeds[0]
+    write_json(out / "theta.json", {"scenario": sc.name, "seed": first, "starts": all_starts[first],
+                                    "beta": sc.learning.beta, **summary(histories[first])})
+    report = seeds_convergence(histories)
+    write_json(out / "seeds.json", {"scenario": sc.name, "runs_per_seed": runs, "starts": all_starts, **report})
+    pooled = np.concatenate([histories[s] for s in seeds], axis=1)
+    plot_convergence(pooled, out / "fig4_spatial_theta.png",
+                     f"{sc.lattice().n_states} states: theta over {pooled.shape[1]} runs"
+                     f"{f' ({len(seeds)} seeds)' if len(seeds) > 1 else ''} (alpha {sc.learning.alpha:g}, "
                      f"beta {sc.learning.beta:g})")
-    console.print(f"final theta, mean over runs: {np.round(final.mean(axis=0), 3).tolist()}")
-    console.print(f"wrote {out / 'theta.json'} and {out / 'fig4_spatial_theta.png'}")
+    for seed in seeds:
+        console.print(f"seed {seed}: final theta, mean over runs: "
+                      f"{np.round(histories[seed][-1].mean(axis=0), 3).tolist()}")
+    growth = report["theta_2_growth_second_half"]
+    console.print(f"theta_2 from iteration {report['half']} to {report['last']}: "
+                  f"{growth['mean'] * 100:+.1f} % +- {growth['std'] * 100:.1f} over seeds {seeds}")
+    console.print(f"wrote {out / 'theta.json'}, {out / 'seeds.json'} and {out / 'fig4_spatial_theta.png'}")
 
 
 def sweep(name: str, out: Path, seed: int, samples: int, iterations: int | None, scenario: str,
@@ -181,7 +221,7 @@ def sweep_command(name: str):
 def obstacles(
     out: Annotated[Path, typer.Option("--out", help="folder for obstacles.json")],
     seed: Annotated[int, typer.Option("--seed")] = 0,
-    runs: Annotated[int, typer.Option("--runs", min=1, help="executions per scenario, from random start states")] = 10,
+    runs: Annotated[int, typer.Option("--runs", min=1, help="executions per scenario, from random start states")] = 30,
     scenario: Annotated[list[str] | None, typer.Option(
         "--scenario", help="obstacle scenarios (default: the four shipped)")] = None,
 ) -> None:
@@ -212,7 +252,7 @@ def obstacles(
                                  progress=lambda done, total: bar.update(task, completed=done))
         policy, merged = run_policy(lattice, records_memories(records), records_theta(records)[0])
         report[sc.name] = {"runs": runs, "iterations": steps,
-                           **obstacle_report(truth, policy[None], starts, merged.seen, seed)}
+                           **obstacle_report(truth, policy[None], starts, merged.seen, seed, merged.blocked)}
         console.print(f"{sc.name}: {report[sc.name]}")
     write_json(out / "obstacles.json", report)
     console.print(f"wrote {out / 'obstacles.json'}")
@@ -274,6 +314,7 @@ def register(app: typer.Typer) -> None:
     experiment_app.command("reuse")(reuse)
     experiment_app.command("obstacles")(obstacles)
     experiment_app.command("planar")(planar)
+    experiment_app.command("calibrate")(calibrate)
     experiment_app.command("spatial")(spatial)
     experiment_app.command("sweep-alpha")(sweep_command("alpha"))
     experiment_app.command("sweep-beta")(sweep_command("beta"))

@@ -29,6 +29,32 @@ def summary(history: np.ndarray) -> dict:
             "final": history[-1].tolist()}
 
 
+REPORTED_ITERATIONS = (100, 400, 800, 1000, 2000)
+
+
+def seeds_convergence(histories: dict[int, np.ndarray]) -> dict:
+    """Spread over seeds of each seed's mean theta at the reported iterations, and of theta_2's settling.
+
+    ``histories`` maps a seed to its (T + 1, runs, 3) theta history. Settling is
+    theta_2's relative growth over the second half of the run (Fig. 4: from
+    1000 to 2000 iterations), where the paper's curve plateaus.
+    """
+    last = min(len(h) for h in histories.values()) - 1
+    half = last // 2
+    means = {seed: h.mean(axis=1) for seed, h in histories.items()}
+    at = [it for it in REPORTED_ITERATIONS if it <= last] + ([last] if last not in REPORTED_ITERATIONS else [])
+    growth = [float(m[last, 1] / m[half, 1] - 1.0) if m[half, 1] else float("inf") for m in means.values()]
+    stack = np.stack([means[seed] for seed in histories])  # (seeds, T + 1, 3)
+    return {
+        "seeds": list(histories),
+        "half": half,
+        "last": last,
+        "theta_at": {str(it): {"per_seed": stack[:, it].tolist(), "mean": stack[:, it].mean(axis=0).tolist(),
+                               "std": stack[:, it].std(axis=0).tolist()} for it in at},
+        "theta_2_growth_second_half": {"per_seed": growth, "mean": float(np.mean(growth)), "std": float(np.std(growth))},
+    }
+
+
 def plot_convergence(history: np.ndarray, path: Path, title: str) -> None:
     """Fig. 4: each theta's mean over executions, with one standard deviation shaded."""
     mean, std = history.mean(axis=1), history.std(axis=1)

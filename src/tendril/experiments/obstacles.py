@@ -76,15 +76,18 @@ def rollouts(env: FeatureTableEnv, policies: np.ndarray, starts: np.ndarray, see
     return float(reached.mean()), tries / max(steps, 1)
 
 
-def obstacle_report(env: FeatureTableEnv, policies: np.ndarray, starts, observed: np.ndarray, seed: int = 0) -> dict:
+def obstacle_report(env: FeatureTableEnv, policies: np.ndarray, starts, observed: np.ndarray, seed: int = 0,
+                    met: np.ndarray | None = None) -> dict:
     """How the policies treat the scene's blocked moves, from the states the robot can be in.
 
-    ``observed`` marks the states the learner saw; a move blocked in a state it
-    never visited cannot be known to it, so those are counted apart.
+    ``observed`` marks the states the learner saw and ``met`` the moves it found
+    blocked (its merged memory). A model-free learner knows only the blocked
+    moves it tried, so those are counted apart too.
     """
     reach = reachable_states(env, starts)
     blocked = truly_blocked(env) & reach[:, None]
     known = blocked & observed[:, None]
+    tried_blocked = blocked & (met if met is not None else np.zeros_like(blocked))
     reached, tried = rollouts(env, policies, np.flatnonzero(reach & ~(env.s_obj > 0)), seed)
     return {
         "reachable_states": int(reach.sum()),
@@ -92,6 +95,8 @@ def obstacle_report(env: FeatureTableEnv, policies: np.ndarray, starts, observed
         "blocked_moves_in_observed_states": int(known.sum()),
         "blocked_probability_max_observed": float(policies[:, known].max()) if known.any() else 0.0,
         "blocked_probability_max_all": float(policies[:, blocked].max()) if blocked.any() else 0.0,
+        "blocked_moves_met": int(tried_blocked.sum()),
+        "blocked_probability_max_met": float(policies[:, tried_blocked].max()) if tried_blocked.any() else 0.0,
         "blocked_tries_per_step": tried,
         "reach_goal_rate": reached,
     }

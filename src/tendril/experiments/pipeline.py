@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tendril.core.features import FeatureMemory
-from tendril.core.qac import Progress, policy_table
+from tendril.core.qac import Progress
 from tendril.core.scenario import Scenario
 from tendril.processes import ProcessGroup, free_port, start_router, start_sim
 from tendril.zenoh_config import open_session
@@ -62,12 +62,6 @@ def run_remote(session, scenario: Scenario, robots: list[str], starts: list[int]
         if runs_dir is None:
             runs_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="tendril-")))
         return RemoteRun(session, config, robots, runs_dir / run_id, link, progress).run()
-
-
-def records_policies(scenario: Scenario, records: list[ExecutionRecord]) -> np.ndarray:
-    """Each execution's final policy, (N, n_states, n_actions)."""
-    lattice = scenario.lattice()
-    return np.stack([policy_table(lattice, r.final.feature_memory(), np.asarray(r.final.theta)) for r in records])
 
 
 def records_theta(records: list[ExecutionRecord]) -> tuple[np.ndarray, np.ndarray]:

@@ -14,8 +14,10 @@ from importlib import resources
 import numpy as np
 
 from tendril.core.lattice import Lattice
+from tendril.core.features import FeatureMemory
 from tendril.core.qac import Progress
 from tendril.core.scenario import Learning
+from tendril.core.tables import memory_tables, scene_tables
 from tendril.core.vectorized import VectorResult, train_vectorized
 
 RUNS_PER_STATE = 10
@@ -33,17 +35,29 @@ def protocol_starts(lattice: Lattice, runs_per_state: int = RUNS_PER_STATE) -> n
 @dataclass
 class TableResult:
     lattice: Lattice
-    percent: np.ndarray  # (n_actions, n_states), mean final policy in percent
+    percent: np.ndarray  # (n_actions, n_states), mean final policy in percent: the scene reading
     final_theta: np.ndarray  # (runs, 3)
     theta_history: np.ndarray  # (T + 1, runs, 3)
     seed: int
+    percent_memory: np.ndarray | None = None  # the same on each execution's own memory (core/tables.py)
+
+    @classmethod
+    def from_runs(cls, lattice: Lattice, memory: FeatureMemory, theta: np.ndarray, theta_history: np.ndarray,
+                  seed: int) -> TableResult:
+        """Table I both ways from the executions' final memories (batch N) and thetas (N, 3)."""
+        return cls(lattice, mean_policy_percent(lattice, scene_tables(lattice, memory, theta)), theta, theta_history,
+                   seed, mean_policy_percent(lattice, memory_tables(lattice, memory, theta)))
 
     def table_json(self) -> dict:
-        return {
+        data = {
             "actions": self.lattice.action_names,
             "states": self.lattice.state_names,
+            "reading": "scene",
             "percent": np.round(self.percent, 4).tolist(),
         }
+        if self.percent_memory is not None:
+            data["percent_memory"] = np.round(self.percent_memory, 4).tolist()
+        return data
 
     def theta_json(self) -> dict:
         return {
@@ -62,8 +76,7 @@ def mean_policy_percent(lattice: Lattice, policies: np.ndarray) -> np.ndarray:
 
 
 def table_from_result(lattice: Lattice, result: VectorResult, seed: int) -> TableResult:
-    percent = mean_policy_percent(lattice, result.policy_tables(lattice))
-    return TableResult(lattice, percent, result.theta, result.theta_history, seed)
+    return TableResult.from_runs(lattice, result.memory, result.theta, result.theta_history, seed)
 
 
 def run_table_protocol(lattice: Lattice, env, learning: Learning, seed: int = 0,
@@ -99,4 +112,20 @@ def table_one_structure(lattice: Lattice, percent: np.ndarray) -> dict:
         "stay_only_where_goal_seen": set(np.flatnonzero(stays > 0)) <= set(GOAL_STATES),
         "max_off_lattice_percent": float(percent[(lattice.neighbours == -1).T].max()),
         "min_into_goal_percent": min(into),
+    }
+
+
+def seeds_summary(lattice: Lattice, results: list[TableResult]) -> dict:
+    """The distance from the paper's Table I per seed, both readings, with mean and standard deviation."""
+    paper = np.asarray(paper_table()["percent"])
+    distance = {}
+    for reading, attr in (("scene", "percent"), ("memory", "percent_memory")):
+        values = [mean_absolute_difference(getattr(r, attr), paper) for r in results if getattr(r, attr) is not None]
+        distance[reading] = {"per_seed": values, "mean": float(np.mean(values)) if values else None,
+                             "std": float(np.std(values)) if values else None}
+    return {
+        "seeds": [r.seed for r in results],
+        "distance": distance,
+        "structure": [table_one_structure(lattice, r.percent) for r in results],
+        "mean_theta": [r.final_theta.mean(axis=0).tolist() for r in results],
     }
