@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 from typing import Annotated
 
@@ -11,6 +12,7 @@ from rich.console import Console
 
 from . import __version__
 from .errors import InputError
+from .processes import Interrupted, install_stop_signals
 
 
 def _hide_flag_types() -> None:
@@ -63,8 +65,12 @@ for name in COMMAND_MODULES:
 
 
 def main() -> None:
+    install_stop_signals()
     try:
         app()
     except InputError as exc:
         Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False)
         sys.exit(exc.exit_code)
+    except Interrupted as exc:  # the with-blocks have stopped every process this command started
+        Console(stderr=True).print(f"interrupted ({signal.Signals(exc.signum).name}): stopped", highlight=False)
+        sys.exit(128 + exc.signum)

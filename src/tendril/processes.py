@@ -22,6 +22,39 @@ from pathlib import Path
 from .errors import InputError
 
 
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM, raised in the main thread so that every with-block unwinds and stops its children.
+
+    Not a KeyboardInterrupt, which typer turns into a silent exit 130 whatever
+    the signal, and not an Exception, which a retry loop might swallow."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+_stopping: list[int] = []  # the signal being handled, once one came
+
+
+def install_stop_signals() -> None:
+    """SIGINT and SIGTERM both raise Interrupted, once: a later one while stopping is only noted.
+
+    Python's default SIGTERM ends the process at once, so the children a command
+    started (in their own sessions, which a terminal's Ctrl-C does not reach)
+    would live on. A second signal must not break off the stopping either.
+    Commands that serve until a signal install their own handlers over these.
+    """
+    def on_signal(signum: int, _frame: object) -> None:
+        if _stopping:
+            print(f"{signal.Signals(signum).name} again: still stopping", file=sys.stderr, flush=True)
+            return
+        _stopping.append(signum)
+        raise Interrupted(signum)
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, on_signal)
+
+
 def wait_for_stop_signal() -> None:
     """Block until SIGINT or SIGTERM; either ends a service command cleanly."""
     stop = threading.Event()

@@ -28,6 +28,7 @@ from rich.console import Console
 
 from .errors import InputError
 from .files import write_new
+from .processes import Interrupted
 
 if TYPE_CHECKING:  # imported where they are used, so that `tendril --help` stays fast
     from .gateway_client import GatewayClient
@@ -173,6 +174,7 @@ class StopSignal:
 
     def __init__(self) -> None:
         self.serving = False
+        self.signum = signal.SIGINT
         self._event = threading.Event()
 
     @classmethod
@@ -182,11 +184,12 @@ class StopSignal:
             signal.signal(signum, stop._on_signal)
         return stop
 
-    def _on_signal(self, *_: object) -> None:
+    def _on_signal(self, signum: int, _frame: object) -> None:
         already = self._event.is_set()
         self._event.set()
+        self.signum = signum
         if not self.serving and not already:
-            raise KeyboardInterrupt
+            raise Interrupted(signum)
 
     def is_set(self) -> bool:
         return self._event.is_set()
@@ -211,4 +214,4 @@ def _follow_run(gateway: GatewayClient, run_id: str, console: Console, stop: Sto
             if run["status"] in ("failed", "cancelled"):
                 raise RuntimeError(f"run {run_id} {run['status']}: {run.get('error')}")
             time.sleep(0.2)
-    raise typer.Exit(130)
+    raise Interrupted(stop.signum)
