@@ -44,6 +44,8 @@ COMMAND_MODULES = (
     "tendril.api.cli",
     "tendril.up",
     "tendril.health",
+    "tendril.echo",
+    "tendril.watch",
     "tendril.security.cli",
 )
 
