@@ -1,9 +1,12 @@
-"""Server-side SVG figures of a policy: its state graph (the paper's Fig. 2) and theta against iteration.
+"""Server-side SVG of a policy's state graph (the paper's Fig. 2); theta plots are in figures_theta.
 
 Layout of the graph: the lattice's DoFs are split in two halves, the first
 giving rows and the second columns, nested like the digits of a number (the
 last DoF of each half moves one cell, the one before it one block of cells).
 For the planar lattice this is docs/lattice.md's 3 x 5 grid, S1..S5 on top.
+A lattice too big to read whole (the spatial one's 135 states) is drawn one
+slice at a time: the earlier sections held at one configuration, the last
+section's DoFs free (``Slicing``).
 """
 
 from __future__ import annotations
@@ -14,15 +17,14 @@ from html import escape
 
 import numpy as np
 
-from tendril.core.lattice import OFF_LATTICE
+from tendril.core.lattice import OFF_LATTICE, Lattice
 from tendril.policy_file import PolicyFile
+
+from .figures_theta import theta_plot  # noqa: F401  (its old home: callers import it from here)
 
 BLOCK_GAP = 0.6  # cells of space between blocks of an outer DoF
 LOW, HIGH = (203, 213, 225), (12, 74, 140)  # arrow colour at probability 0 and 1
-THETA_COLOURS = ("#1f77b4", "#d62728", "#2ca02c")
-THETA_LABELS = ("θ₁  ΔI_avg", "θ₂  ΔS_obj", "θ₃  B (move)")
-MAX_PLOT_POINTS = 800
-SMALL_LATTICE = 40  # states up to which every move is drawn and labelled
+SMALL_LATTICE = 40  # states up to which every move is drawn and labelled, and the graph is not sliced
 
 
 @dataclass(frozen=True)
@@ -92,13 +94,70 @@ def move_arrow(start: np.ndarray, end: np.ndarray, p: float, radius: float, cell
     return "".join(parts)
 
 
+@dataclass(frozen=True)
+class Slicing:
+    """A big lattice one slice at a time: every section but the last held at one configuration (a slice),
+    the last section's DoFs drawn, as a grid of its bending plane (rows) by its bending angle (columns)."""
+
+    lattice: Lattice
+    fixed: tuple[int, ...]  # DoF indices held in a slice, in lattice order
+    free: tuple[int, ...]  # DoF indices drawn, in layout order (rows first)
+
+    @classmethod
+    def of(cls, lattice: Lattice) -> Slicing | None:
+        """How to slice a lattice, or None for one that is drawn whole (small, or of one section)."""
+        last = lattice.dofs[-1].section
+        if lattice.n_states <= SMALL_LATTICE or all(d.section == last for d in lattice.dofs):
+            return None
+        fixed = tuple(i for i, d in enumerate(lattice.dofs) if d.section != last)
+        free = tuple(i for i, d in enumerate(lattice.dofs) if d.section == last)
+        return cls(lattice, fixed, free[::-1])  # phi before kappa: the angle runs along the wide side
+
+    @property
+    def count(self) -> int:
+        return int(np.prod([self.lattice.shape[d] for d in self.fixed]))
+
+    @property
+    def shape(self) -> list[int]:
+        return [self.lattice.shape[d] for d in self.free]
+
+    def states(self, k: int) -> np.ndarray:
+        """The states of slice ``k``, row-major over ``shape``."""
+        held = np.unravel_index(k, [self.lattice.shape[d] for d in self.fixed])
+        grid = np.indices(self.shape).reshape(len(self.free), -1)
+        coords = np.zeros((len(self.lattice.dofs), grid.shape[1]), dtype=np.int64)
+        coords[list(self.fixed)] = np.asarray(held, dtype=np.int64)[:, None]
+        coords[list(self.free)] = grid
+        return np.ravel_multi_index(tuple(coords), self.lattice.shape)
+
+    def slice_of(self, state: int) -> int:
+        coords = np.unravel_index(state, self.lattice.shape)
+        return int(np.ravel_multi_index([coords[d] for d in self.fixed], [self.lattice.shape[d] for d in self.fixed]))
+
+    def label(self, k: int, section_names: list[str]) -> str:
+        """The configuration slice ``k`` holds, "κ -90°, φ 120°"; with section names when it holds several."""
+        held = np.unravel_index(k, [self.lattice.shape[d] for d in self.fixed])
+        named = len({self.lattice.dofs[d].section for d in self.fixed}) > 1
+        return ", ".join(f"{section_names[self.lattice.dofs[d].section] + ' ' if named else ''}"
+                         f"{dof_symbol(self.lattice, d)} {self.lattice.dofs[d].values_deg[int(c)]:g}°"
+                         for d, c in zip(self.fixed, held))
+
+
+def dof_symbol(lattice: Lattice, d: int) -> str:
+    return "κ" if lattice.dofs[d].kind == "kappa" else "φ"
+
+
 def state_node(name: str, centre: np.ndarray, radius: float, stay: float, s_obj: float | None,
-               detailed: bool) -> str:
+               detailed: bool, elsewhere: float = 0.0) -> str:
+    """A state: its name, the stay probability (ring and text), S_obj when it sees the goal, and in a slice
+    the probability of moving to another slice (``elsewhere``)."""
     seen = s_obj is not None
     goal = seen and s_obj > 0
     kind = "goal" if goal else "seen" if seen else "unseen"
     x, y = centre
     title = f"{name}: stay {100 * stay:.1f}%" + (f", S_obj {s_obj:.2f}" if seen else ", never observed")
+    if elsewhere:
+        title += f", to other slices {100 * elsewhere:.1f}%"
     parts = [f'<g class="state {kind}" data-state="{name}"><title>{escape(title)}</title>',
              f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{radius:.1f}"/>']
     # the ring's arc length is the stay probability, like a gauge around the state
@@ -107,96 +166,65 @@ def state_node(name: str, centre: np.ndarray, radius: float, stay: float, s_obj:
                  f'stroke-dasharray="{circumference * stay:.1f} {circumference:.1f}" '
                  f'transform="rotate(-90 {x:.1f} {y:.1f})"/>')
     font = radius * 0.38
+    lines = [("name", name, font)]
     if detailed:
-        lift = radius * 0.14 if goal else 0.0  # room for a third line
-        parts.append(f'<text class="name" x="{x:.1f}" y="{y - radius * 0.12 - lift:.1f}" '
-                     f'font-size="{font:.1f}">{name}</text>')
-        parts.append(f'<text class="stay" x="{x:.1f}" y="{y + radius * 0.3 - lift:.1f}" font-size="{font * 0.62:.1f}">'
-                     f'stay {100 * stay:.0f}%</text>')
+        lines.append(("stay", f"stay {100 * stay:.0f}%", font * 0.62))
         if goal:
-            parts.append(f'<text class="sobj" x="{x:.1f}" y="{y + radius * 0.62 - lift:.1f}" '
-                         f'font-size="{font * 0.58:.1f}">S_obj {s_obj:.2f}</text>')
-    else:
-        parts.append(f'<text class="name" x="{x:.1f}" y="{y + font * 0.35:.1f}" font-size="{font:.1f}">{name}</text>')
+            lines.append(("sobj", f"S_obj {s_obj:.2f}", font * 0.58))
+        if elsewhere >= 0.005:
+            lines.append(("elsewhere", f"slices {100 * elsewhere:.0f}%", font * 0.58))
+    height = sum(size * 1.15 for _, _, size in lines)
+    top = y - height / 2
+    for cls, text, size in lines:  # stacked around the centre, however many there are
+        top += size * 1.15
+        parts.append(f'<text class="{cls}" x="{x:.1f}" y="{top - size * 0.25:.1f}" font-size="{size:.1f}">{text}</text>')
     parts.append("</g>")
     return "".join(parts)
 
 
-def state_graph(policy: PolicyFile) -> str:
-    """States as nodes on the lattice grid, moves as arrows shaded by pi(a|s), the goal's states in gold."""
+def state_graph(policy: PolicyFile, slice_index: int | None = None) -> str:
+    """States as nodes on the lattice grid, moves as arrows shaded by pi(a|s), the goal's states in gold.
+
+    A sliced lattice (Slicing.of) shows slice ``slice_index`` (default: the one of the state that sees the
+    goal best); a move into another slice is no arrow but part of its state's "slices" percentage.
+    """
     lattice = policy.scenario.lattice()
-    layout = grid_layout(list(lattice.shape))
+    slicing = Slicing.of(lattice)
+    if slicing is None:
+        states, shape = np.arange(lattice.n_states), list(lattice.shape)
+    else:
+        states, shape = slicing.states(default_slice(policy, slicing) if slice_index is None else slice_index), \
+            slicing.shape
+    layout = grid_layout(shape)
+    position = {int(s): layout.positions[i] for i, s in enumerate(states)}
     percent = np.asarray(policy.table.percent) / 100.0  # (actions, states)
     radius = layout.cell * 0.3
-    small = lattice.n_states <= SMALL_LATTICE
+    small = len(states) <= SMALL_LATTICE
     arrows, nodes = [], []
     action_names = lattice.action_names  # built on each access: once here, not per arrow
-    for s in range(lattice.n_states):
+    stay = percent[lattice.stay_actions].sum(axis=0)
+    for s in map(int, states):
+        elsewhere = 0.0
         for a in range(lattice.n_actions):
             t = int(lattice.neighbours[s, a])
             p = float(percent[a, s])
-            if t == OFF_LATTICE or t == s or (not small and p < 0.02):
-                continue  # large lattices: only the moves that matter, or the figure is a hairball
+            if t == OFF_LATTICE or t == s:
+                continue
+            if t not in position:
+                elsewhere += p
+                continue
+            if not small and p < 0.02:
+                continue  # large graphs: only the moves that matter, or the figure is a hairball
             label = f"{lattice.state_name(s)} → {lattice.state_name(t)} ({action_names[a]}): {100 * p:.1f}%"
-            arrows.append(move_arrow(layout.positions[s], layout.positions[t], p, radius, layout.cell, label, small))
-    stay = percent[lattice.stay_actions].sum(axis=0)
-    for s, name in enumerate(lattice.state_names):
-        nodes.append(state_node(name, layout.positions[s], radius, float(min(stay[s], 1.0)),
-                                policy.memory.S_obj[s], small))
+            arrows.append(move_arrow(position[s], position[t], p, radius, layout.cell, label, small))
+        nodes.append(state_node(lattice.state_name(s), position[s], radius, float(min(stay[s], 1.0)),
+                                policy.memory.S_obj[s], small, min(elsewhere, 1.0)))
     return (f'<svg class="state-graph" viewBox="0 0 {layout.width:.0f} {layout.height:.0f}" '
             f'width="{layout.width:.0f}" height="{layout.height:.0f}" role="img" '
             f'aria-label="state graph of the policy">{"".join(arrows)}{"".join(nodes)}</svg>')
 
 
-def nice_ticks(lo: float, hi: float, count: int = 5) -> list[float]:
-    if hi <= lo:
-        hi = lo + 1.0
-    raw = (hi - lo) / count
-    step = 10 ** math.floor(math.log10(raw))
-    step *= next(m for m in (1, 2, 2.5, 5, 10) if m * step >= raw)
-    first = math.ceil(lo / step) * step
-    return [first + i * step for i in range(int((hi - first) / step + 1e-9) + 1)]
-
-
-def theta_plot(policy: PolicyFile, width: float = 900.0, height: float = 330.0) -> str:
-    """theta_history: three lines against iteration."""
-    history = np.asarray(policy.theta_history, dtype=float).reshape(-1, 3)
-    if len(history) == 0:
-        return '<p class="empty">The learner kept no theta history for this policy.</p>'
-    stride = max(1, math.ceil(len(history) / MAX_PLOT_POINTS))
-    plotted = np.append(np.arange(0, len(history), stride), len(history) - 1)
-    at = np.asarray(policy.theta_iterations(), dtype=float)  # a long run's history is downsampled
-    last = max(float(at[-1]), 1.0)
-    left, right, top, bottom = 64.0, 170.0, 16.0, 44.0
-    lo, hi = float(history.min()), float(history.max())
-    pad = 0.06 * (hi - lo or 1.0)
-    y_ticks = nice_ticks(lo - pad, hi + pad)
-    y0, y1 = min(y_ticks[0], lo - pad), max(y_ticks[-1], hi + pad)
-    x_ticks = nice_ticks(0, last)
-
-    def px(iteration: float) -> float:
-        return left + (width - left - right) * iteration / last
-
-    def py(v: float) -> float:
-        return top + (height - top - bottom) * (y1 - v) / (y1 - y0)
-
-    parts = [f'<svg class="theta-plot" viewBox="0 0 {width:.0f} {height:.0f}" width="{width:.0f}" '
-             f'height="{height:.0f}" role="img" aria-label="theta against iteration">']
-    for v in y_ticks:
-        parts.append(f'<line class="grid" x1="{left}" x2="{width - right}" y1="{py(v):.1f}" y2="{py(v):.1f}"/>'
-                     f'<text class="tick" x="{left - 8}" y="{py(v) + 4:.1f}" text-anchor="end">{v:g}</text>')
-    for i in x_ticks:
-        parts.append(f'<text class="tick" x="{px(i):.1f}" y="{height - bottom + 18}" text-anchor="middle">{i:g}</text>')
-    parts.append(f'<line class="axis" x1="{left}" x2="{width - right}" y1="{height - bottom}" y2="{height - bottom}"/>'
-                 f'<line class="axis" x1="{left}" x2="{left}" y1="{top}" y2="{height - bottom}"/>'
-                 f'<text class="axis-label" x="{(left + width - right) / 2:.0f}" y="{height - 6}" '
-                 f'text-anchor="middle">iteration</text>')
-    for k, (col, label) in enumerate(zip(THETA_COLOURS, THETA_LABELS)):
-        points = " ".join(f"{px(at[i]):.1f},{py(history[i, k]):.1f}" for i in plotted)
-        parts.append(f'<polyline class="theta-line" data-component="{k}" points="{points}" stroke="{col}"/>')
-        ly = top + 14 + 22 * k
-        parts.append(f'<line x1="{width - right + 14}" x2="{width - right + 38}" y1="{ly}" y2="{ly}" '
-                     f'stroke="{col}" stroke-width="3"/><text class="legend" x="{width - right + 44}" '
-                     f'y="{ly + 4}">{escape(label)}</text>')
-    parts.append("</svg>")
-    return "".join(parts)
+def default_slice(policy: PolicyFile, slicing: Slicing) -> int:
+    """The slice of the state that sees the goal best; the first when no state has seen it."""
+    s_obj = [-1.0 if v is None else v for v in policy.memory.S_obj]
+    return slicing.slice_of(int(np.argmax(s_obj))) if max(s_obj) > 0 else 0

@@ -138,3 +138,12 @@ class Run(ApiModel):
 class RunList(ApiModel):
     runs: list[Run]
 
+
+
+class RunTheta(ApiModel):
+    components: list[str] = Field(description="what each theta coefficient weighs")
+    theta: tuple[float, float, float] | None = Field(description="the newest point: the run's mean theta now")
+    theta_history: list[tuple[float, float, float]] = Field(
+        description="mean theta over the run's executions as its learner reported it while training, oldest first: "
+                    "at most 500 points, thinned evenly as the run goes on (the newest is always kept)")
+    iterations: list[int] = Field(description="the iteration of each point, counted over all executions")

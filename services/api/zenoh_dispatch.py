@@ -172,11 +172,11 @@ class ZenohDispatcher:
             now = time.monotonic()
             if now - self._last_report.get(status.run_id, 0.0) >= PROGRESS_EVERY_S and status.total > 0:
                 self._remember_report(status.run_id, now)
-                runs.report_progress(status.run_id, min(status.iteration, status.total), status.total)
+                runs.report_progress(status.run_id, min(status.iteration, status.total), status.total, status.theta)
             return
         self._last_report.pop(status.run_id, None)  # the run ends here
         if status.status == "succeeded":
-            runs.report_progress(status.run_id, status.total, max(status.total, 1))
+            runs.report_progress(status.run_id, status.total, max(status.total, 1), status.theta)
             try:
                 runs.finish(status.run_id, status.policy_id, None)
             except (NotFound, Conflict) as exc:  # the learner names a policy that is not this run's

@@ -21,6 +21,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from tendril.core.qac import QAC, Progress
@@ -70,6 +71,15 @@ class RemoteRun:
         with self._lock:
             live = sum(e.agent.iteration for e in self._live.values() if e.agent is not None)
             return live + self.config.iterations * len(self._done)
+
+    def mean_theta(self) -> tuple[float, float, float] | None:
+        """The mean theta of the executions started so far (finished ones at their end), for status reports;
+        None before any has started, or if it is not finite (a status may carry finite numbers only)."""
+        with self._lock:
+            thetas = [e.agent.theta for e in self._live.values() if e.agent is not None]
+            thetas += [r.final.theta for r in self._done.values()]
+        mean = np.mean(thetas, axis=0) if thetas else None
+        return tuple(float(v) for v in mean) if mean is not None and np.isfinite(mean).all() else None
 
     def run(self) -> list[ExecutionRecord]:
         """Run every execution to its end; the finished executions, in index order."""

@@ -130,6 +130,7 @@ class LearnerService:
         publishers = [self.session.declare_publisher(key) for key in
                       (learner_status_key(self.learner_id, job.run_id), run_status_key(job.run_id))]
         last = [0.0]
+        started: list = []  # the run's RemoteRun once train_job has made it: its mean theta goes in each status
 
         def status(state: str, iteration: int, total: int, **extra) -> None:
             message = RunStatus(run_id=job.run_id, learner=self.learner_id, status=state, iteration=iteration,
@@ -140,9 +141,10 @@ class LearnerService:
         def progress(done: int, total: int) -> None:
             if time.monotonic() - last[0] >= STATUS_EVERY_S or done == total:
                 last[0] = time.monotonic()
-                status("running", done, total)
+                status("running", done, total, theta=started[0].mean_theta() if started else None)
 
         def keep(run) -> None:
+            started.append(run)
             with self._lock:
                 placeholder = self._runs.get(job.run_id)
                 self._runs[job.run_id] = run
@@ -155,7 +157,7 @@ class LearnerService:
             policy = train_job(self.session, job, runs_dir=self.runs_dir, progress=progress, on_run=keep)
             write_json(self.runs_dir / job.run_id / "policy.json", json.loads(policy.model_dump_json()))
             policy_id = self.uploader.upload(policy)
-            status("succeeded", total, total, policy_id=policy_id)
+            status("succeeded", total, total, policy_id=policy_id, theta=tuple(policy.theta))
             log.info("run %s finished: theta %s, policy %s", job.run_id, np.round(policy.theta, 3).tolist(),
                         policy_id)
         except Cancelled:

@@ -15,7 +15,7 @@ import re
 from dataclasses import dataclass
 from typing import Annotated, Literal, TypeVar
 
-from pydantic import (AfterValidator, BaseModel, ConfigDict, Discriminator, Field, StrictInt, StrictStr,
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Discriminator, Field, StrictFloat, StrictInt, StrictStr,
                       StringConstraints, Tag, ValidationError, field_validator, model_validator)
 
 from tendril.core.scenario import Scenario
@@ -310,6 +310,10 @@ class RunStatus(_Message):
     total: int = Field(ge=0)
     policy_id: int | None = Field(None, ge=1, description="the gateway's id of the stored policy, on success")
     error: str | None = Field(None, max_length=MAX_STATUS_ERROR_CHARS)
+    # Optional, so that statuses of learners from before it stay valid; strict, so that a number sent as
+    # a string or a bool is refused rather than coerced (NaN and infinities are refused for every message).
+    theta: tuple[StrictFloat, StrictFloat, StrictFloat] | None = Field(
+        None, description="mean theta over the run's executions so far (those started), for live plots")
 
 
 def parse_train_job(data: bytes) -> TrainJob:

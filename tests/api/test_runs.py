@@ -182,7 +182,7 @@ def test_a_registry_of_schema_1_gains_the_learner_column(tmp_path):
         tx.execute("PRAGMA user_version=1")
     registry.close()
     registry = open_registry(tmp_path / "old.db")
-    assert registry.db.read("PRAGMA user_version")[0][0] == SCHEMA_VERSION == 2
+    assert registry.db.read("PRAGMA user_version")[0][0] == SCHEMA_VERSION == 3
     assert registry.runs.get(run.id).learner is None and registry.runs.assign_learner(run.id, "l1") is True
     registry.close()
 

@@ -10,6 +10,7 @@ import pytest
 from tendril.api.schemas import RunRequest
 from tendril.api.storage import open_registry
 from tendril.api.zenoh_dispatch import ZenohDispatcher
+from tendril.errors import InputError
 from tendril.link import LINK_PROFILES, LinkChange
 from tendril.policy_file import PolicyFile
 from tendril.processes import ProcessGroup, free_port, start_sim, tendril_command
@@ -20,6 +21,7 @@ from tendril.wire import (
     RunStatus,
     TrainJob,
     learner_status_key,
+    parse_run_status,
     parse_train_job,
     robot_keys,
     run_status_key,
@@ -282,3 +284,75 @@ def test_a_runs_link_profile_is_set_on_its_robots_and_recorded(gateway, endpoint
         assert run["status"] == "succeeded", run
         assert provenance(run)["link_profile"] == "lan"
         assert links() == [LINK_PROFILES["lan"]] * 2  # both robots, though one execution ran on one of them
+
+
+def test_a_finished_runs_theta_ends_at_its_policys_and_their_pages_link_each_other(gateway):
+    """The learner reports theta with its progress; the gateway keeps it with the run, and its last point is
+    the policy's theta, which the success status carries."""
+    run = gateway.post("/runs", json={"scenario": "planar", "robots": ["clear-1", "clear-2"], "iterations": 400,
+                                      "seed": 6, "executions": 2}).json()
+    done = finished(gateway, run["id"])
+    assert done["status"] == "succeeded", done
+    theta = gateway.get(f"/runs/{run['id']}/theta").json()
+    policy = gateway.get(f"/policies/{done['policy_id']}").json()["policy"]
+    assert theta["iterations"][-1] == 800 and theta["theta"] == pytest.approx(policy["theta"])
+    assert theta["iterations"] == sorted(theta["iterations"]) and len(theta["theta_history"]) <= 500
+    run_page = gateway.get(f"/ui/runs/{run['id']}").text
+    assert f'href="/ui/policies/{done["policy_id"]}"' in run_page and run_page.count('class="theta-line"') == 3
+    assert f'href="/ui/runs/{run["id"]}"' in gateway.get(f"/ui/policies/{done['policy_id']}").text
+
+
+def test_a_run_in_progress_shows_live_on_its_page_in_a_real_browser(gateway, tmp_path):
+    """A real learner on real robots: the runs page lists the run as running; on the run's page its progress
+    and theta curves grow from the learner's own statuses while it trains, without a reload; cancelled, the
+    page says so."""
+    from playwright.sync_api import expect, sync_playwright
+    from tests.api.test_web import launch, screenshot_path
+
+    run = gateway.post("/runs", json={"scenario": "planar", "robots": ["clear-1", "clear-2"], "iterations": 200_000,
+                                      "seed": 2, "executions": 2}).json()  # hours of work: still going when looked at
+    try:
+        deadline = time.monotonic() + 60
+        while len(gateway.get(f"/runs/{run['id']}/theta").json()["iterations"]) < 2:
+            assert time.monotonic() < deadline, gateway.get(f"/runs/{run['id']}").json()
+            time.sleep(0.2)
+        with sync_playwright() as pw:
+            browser = launch(pw)
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.goto(f"{gateway.base_url}/ui/runs")
+            row = page.locator(f'tr[data-run="{run["id"]}"]')
+            expect(row.locator(".status")).to_have_text("running")
+            assert page.evaluate("document.documentElement.scrollWidth") <= 1200
+            row.locator("a").first.click()
+            page.wait_for_url(f"**/ui/runs/{run['id']}")
+            page.evaluate("window.sameDocument = true")  # gone if the page reloads
+            points = "document.querySelector('#run-theta polyline').getAttribute('points').trim().split(' ').length"
+            before, done_before = page.evaluate(points), page.locator("#live-run .progress").get_attribute("aria-valuenow")
+            page.wait_for_function(f"{points} > {before}", timeout=20_000)
+            expect(page.locator("#live-run .progress")).not_to_have_attribute("aria-valuenow", done_before)
+            assert page.evaluate("window.sameDocument") is True and page.locator("#run-theta polyline").count() == 3
+            page.screenshot(path=str(screenshot_path(tmp_path, "run_training")), full_page=True)
+            assert gateway.post(f"/runs/{run['id']}/cancel").json()["status"] == "cancelled"
+            expect(page.locator("#live-run .status")).to_have_text("cancelled", timeout=10_000)
+            assert page.evaluate("window.sameDocument") is None  # reloaded once, to show how it ended
+            browser.close()
+    finally:
+        gateway.post(f"/runs/{run['id']}/cancel")  # the robots are shared with the other tests
+
+
+STATUS = b'{"run_id": "r1", "learner": "l1", "status": "running", "iteration": 3, "total": 10'
+
+
+def test_a_status_may_carry_theta_and_one_from_before_theta_stays_valid():
+    assert parse_run_status(STATUS + b"}").theta is None  # what learners sent before theta
+    assert parse_run_status(STATUS + b', "theta": [0.5, 6, -10.25]}').theta == (0.5, 6.0, -10.25)
+
+
+@pytest.mark.parametrize("theta, says", [
+    ('["0.5", 1, 2]', "theta.0: Input should be a valid number"), ("[true, 1, 2]", "theta.0"),
+    ("[NaN, 1, 2]", "finite number"), ("[1e999, 1, 2]", "finite number"), ("[1, 2]", "theta.2"),
+    ("[1, 2, 3, 4]", "at most 3 items"),
+])
+def test_a_status_whose_theta_is_not_three_finite_numbers_is_refused(theta, says):
+    with pytest.raises(InputError, match=says):
+        parse_run_status(STATUS + f', "theta": {theta}}}'.encode())

@@ -11,9 +11,10 @@ from tendril.api.auth import require_read, require_write
 from tendril.api.deps import dispatcher, optional_dispatcher, registry
 from tendril.api.dispatch import RunDispatcher
 from tendril.api.errors import ERROR_RESPONSES
-from tendril.api.schemas import Run, RunList, RunRequest, RunStatus, ScenarioName
+from tendril.api.schemas import Run, RunList, RunRequest, RunStatus, RunTheta, ScenarioName
 from tendril.api.storage import NotFound, Registry
 from tendril.api.views import run_view
+from .policies import THETA_COMPONENTS
 
 router = APIRouter(tags=["runs"], responses=ERROR_RESPONSES)
 log = logging.getLogger("tendril.api")
@@ -47,6 +48,15 @@ def list_runs(reg: Annotated[Registry, Depends(registry)], status: RunStatus | N
 @router.get("/runs/{run_id}", response_model=Run, dependencies=[Depends(require_read)])
 def get_run(run_id: RunIdPath, reg: Annotated[Registry, Depends(registry)]) -> Run:
     return run_view(reg.runs.get(run_id))
+
+
+@router.get("/runs/{run_id}/theta", response_model=RunTheta, dependencies=[Depends(require_read)])
+def get_run_theta(run_id: RunIdPath, reg: Annotated[Registry, Depends(registry)]) -> RunTheta:
+    """The mean theta its learner reported as the run trained (empty before the first report, and for
+    runs of learners that report none); the run's policy keeps the full history once it is done."""
+    iterations, history = reg.runs.theta_history(run_id)
+    return RunTheta(components=THETA_COMPONENTS, theta=history[-1] if history else None, theta_history=history,
+                    iterations=iterations)
 
 
 @router.post("/runs/{run_id}/cancel", response_model=Run, dependencies=[Depends(require_write)])

@@ -21,7 +21,18 @@ from pathlib import Path
 
 from tendril.errors import InputError
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+# A run's mean theta as its learner reported it, at most MAX_THETA_POINTS rows a run (runs.py thins them).
+RUN_THETA_TABLE = """
+CREATE TABLE IF NOT EXISTS run_theta (
+    run_id TEXT NOT NULL REFERENCES runs (id),
+    iteration INTEGER NOT NULL,
+    theta1 REAL NOT NULL,
+    theta2 REAL NOT NULL,
+    theta3 REAL NOT NULL,
+    PRIMARY KEY (run_id, iteration)
+) WITHOUT ROWID;
+"""
 SCHEMA = """
 CREATE TABLE policies (
     id INTEGER PRIMARY KEY,
@@ -67,9 +78,11 @@ CREATE TABLE runs (
     finished_at TEXT,
     learner TEXT
 );
-"""
-# Each step from the schema version before it; version 2 records the learner that took each run.
-MIGRATIONS = {1: "ALTER TABLE runs ADD COLUMN learner TEXT;"}
+""" + RUN_THETA_TABLE
+# Each step from the schema version before it; version 2 records the learner that took each run, version 3
+# the mean theta its learner reported as it trained (IF NOT EXISTS: a file whose version was set back by
+# hand may have the table already, and must still open).
+MIGRATIONS = {1: "ALTER TABLE runs ADD COLUMN learner TEXT;", 2: RUN_THETA_TABLE}
 
 
 class NotFound(LookupError):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sqlite3
 import uuid
 from dataclasses import dataclass
@@ -11,6 +12,7 @@ from tendril.api.schemas import RunRequest, RunSpec
 from .db import Conflict, Database, NotFound, now
 
 MAX_ERROR_CHARS = 4000
+MAX_THETA_POINTS = 500  # of a run's theta history: a plot's worth, 40 bytes of row each
 ACTIVE = ("queued", "running")
 RUN_COLUMNS = "id, status, request, iteration, total, policy_id, error, created_at, started_at, finished_at, learner"
 
@@ -69,17 +71,34 @@ class RunStore:
                 self._exists(tx, run_id)
         return bool(changed)
 
-    def report_progress(self, run_id: str, iteration: int, total: int) -> bool:
-        """Iteration ``iteration`` of ``total`` is done; the run is running. False once it has finished."""
+    def report_progress(self, run_id: str, iteration: int, total: int,
+                        theta: tuple[float, float, float] | None = None) -> bool:
+        """Iteration ``iteration`` of ``total`` is done; the run is running. False once it has finished.
+
+        ``theta``, the mean theta of the run's executions so far, joins the run's theta history
+        (``theta_history``), in the same transaction.
+        """
         if not 0 <= iteration <= total or total < 1:
             raise ValueError(f"progress {iteration}/{total} needs 0 <= iteration <= total and total >= 1")
+        if theta is not None and (len(theta) != 3 or not all(math.isfinite(v) for v in theta)):
+            raise ValueError(f"theta {theta!r} needs 3 finite numbers")
         with self._db.transaction() as tx:
             changed = tx.execute(
                 "UPDATE runs SET status = 'running', iteration = ?, total = ?, started_at = COALESCE(started_at, ?) "
                 "WHERE id = ? AND status IN (?, ?)", (iteration, total, now(), run_id, *ACTIVE)).rowcount
             if not changed:
                 self._exists(tx, run_id)
+            elif theta is not None:
+                self._add_theta(tx, run_id, iteration, theta)
         return bool(changed)
+
+    def theta_history(self, run_id: str) -> tuple[list[int], list[tuple[float, float, float]]]:
+        """The iterations and mean thetas its learner reported for a run, oldest first (empty: none yet)."""
+        with self._db.snapshot() as conn:
+            self._exists(conn, run_id)
+            rows = conn.execute("SELECT iteration, theta1, theta2, theta3 FROM run_theta WHERE run_id = ? "
+                                "ORDER BY iteration", (run_id,)).fetchall()
+        return [row[0] for row in rows], [tuple(row[1:]) for row in rows]
 
     def finish(self, run_id: str, policy_id: int | None, error: str | None) -> bool:
         """The run succeeded (error None) or failed. False, and no change, once it has finished already.
@@ -113,6 +132,14 @@ class RunStore:
         return run
 
     @staticmethod
+    def _add_theta(tx: sqlite3.Connection, run_id: str, iteration: int, theta: tuple[float, float, float]) -> None:
+        tx.execute("INSERT OR REPLACE INTO run_theta (run_id, iteration, theta1, theta2, theta3) VALUES (?, ?, ?, ?, ?)",
+                   (run_id, iteration, *map(float, theta)))
+        stored = [row[0] for row in tx.execute("SELECT iteration FROM run_theta WHERE run_id = ?", (run_id,))]
+        dropped = set(stored) - kept_theta_points(stored)
+        tx.executemany("DELETE FROM run_theta WHERE run_id = ? AND iteration = ?", [(run_id, i) for i in dropped])
+
+    @staticmethod
     def _check_policy_of_run(tx: sqlite3.Connection, run_id: str, policy_id: int) -> None:
         row = tx.execute("SELECT run_id FROM policies WHERE id = ?", (policy_id,)).fetchone()
         if row is None:
@@ -124,6 +151,25 @@ class RunStore:
     def _exists(tx: sqlite3.Connection, run_id: str) -> None:
         if tx.execute("SELECT 1 FROM runs WHERE id = ?", (run_id,)).fetchone() is None:
             raise NotFound(f"no run with id {run_id!r}")
+
+
+def kept_theta_points(iterations: list[int]) -> set[int]:
+    """Which of a run's theta points to keep, at most MAX_THETA_POINTS, spread evenly however long it runs.
+
+    The iterations are cut into cells of a width that doubles as the run goes on (a power of two, the
+    smallest that makes fewer than MAX_THETA_POINTS cells up to the newest point); each cell keeps its
+    first point, and the newest is kept too, so the curve ends at what the learner reported last. A kept
+    point stays kept until its cell merges with the one before it: the history thins, it never shifts.
+    """
+    newest = max(iterations)
+    width = 1
+    while newest // width >= MAX_THETA_POINTS - 1:
+        width *= 2
+    first: dict[int, int] = {}
+    for iteration in iterations:
+        cell = iteration // width
+        first[cell] = min(iteration, first.get(cell, iteration))
+    return set(first.values()) | {newest}
 
 
 def _run(row: tuple) -> StoredRun:

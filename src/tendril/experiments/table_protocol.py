@@ -7,9 +7,7 @@ alone (by the one-execution loop, or by a remote learner) with equal results.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
-from importlib import resources
 
 import numpy as np
 
@@ -19,13 +17,9 @@ from tendril.core.qac import Progress
 from tendril.core.scenario import Learning
 from tendril.core.tables import memory_tables, scene_tables
 from tendril.core.vectorized import VectorResult, train_vectorized
+from tendril.paper import mean_absolute_difference, paper_table  # noqa: F401  (callers import them from here)
 
 RUNS_PER_STATE = 10
-
-
-def paper_table() -> dict:
-    """Table I of the paper as data: actions, states, percent (6 x 15)."""
-    return json.loads(resources.files("tendril.experiments").joinpath("paper_table1.json").read_text())
 
 
 def protocol_starts(lattice: Lattice, runs_per_state: int = RUNS_PER_STATE) -> np.ndarray:
@@ -85,10 +79,6 @@ def run_table_protocol(lattice: Lattice, env, learning: Learning, seed: int = 0,
     result = train_vectorized(lattice, env, learning, seed, protocol_starts(lattice, runs_per_state),
                               iterations=iterations, progress=progress)
     return table_from_result(lattice, result, seed)
-
-
-def mean_absolute_difference(percent: np.ndarray, other: np.ndarray) -> float:
-    return float(np.abs(np.asarray(percent) - np.asarray(other)).mean())
 
 
 GOAL_STATES = (4, 8, 11)  # S5, S9, S12: the states that see the paper's goal
