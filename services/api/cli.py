@@ -53,7 +53,8 @@ def api(
         _check_router(settings)
 
         def dispatcher(registry):
-            return ZenohDispatcher(registry, settings.router_endpoint, config_file=settings.zenoh_config)
+            return ZenohDispatcher(registry, settings.router_endpoint, config_file=settings.zenoh_config,
+                                   stale_after_s=settings.api_run_stale_s)
 
     uvicorn.run(create_app(settings, dispatcher), host=settings.api_host, port=settings.api_port, workers=1,
                 log_level="warning", access_log=False)

@@ -19,7 +19,8 @@ MAX_ID = 2**63 - 1  # SQLite integers are signed 64-bit
 PolicyId = Annotated[int, Field(ge=1, le=MAX_ID)]
 RESERVED_ALIASES = ("latest",)  # kept by the registry itself
 
-RunStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+# interrupted: its learner stopped with it under way; stale: no report for api_run_stale_s (both may resume)
+RunStatus = Literal["queued", "running", "interrupted", "stale", "succeeded", "failed", "cancelled"]
 
 
 class ApiModel(BaseModel):

@@ -50,6 +50,7 @@ PROGRESS_EVERY_S = 0.5  # each report is one fsynced write
 # Per-run memory of the dispatcher is dropped when a run ends; these bound what
 # runs that never end (a learner that died) or forged run ids can leave behind.
 MAX_TRACKED_RUNS = 10_000
+STALE_AFTER_S = 60.0  # silence after which a running run is marked stale (TENDRIL_API_RUN_STALE_S)
 # Statuses can overtake the acknowledgement they follow; until it is handled, the
 # latest status of at most this many learners is held per run (the real one is among them).
 MAX_HELD_LEARNERS = 8
@@ -57,8 +58,8 @@ MAX_HELD_LEARNERS = 8
 
 class ZenohDispatcher:
     def __init__(self, registry: Registry, endpoint: str | None, job_timeout_s: float = 5.0,
-                 config_file: Path | None = None):
-        self.registry, self.job_timeout_s = registry, job_timeout_s
+                 config_file: Path | None = None, stale_after_s: float = STALE_AFTER_S):
+        self.registry, self.job_timeout_s, self.stale_after_s = registry, job_timeout_s, stale_after_s
         self.session = open_session("client", connect=[endpoint] if endpoint else [], connect_timeout_s=10.0,
                                     config_file=config_file)
         self._lock = threading.Lock()  # statuses and acknowledgements are handled one at a time
@@ -67,6 +68,29 @@ class ZenohDispatcher:
         self._warned: dict[str, None] = {}  # what was logged already, oldest first
         # the learner's own status key: the ACL lets only learner L put on tendril/learner/L/runs/*/status
         self._status = self.session.declare_subscriber(learner_status_key("*", "*"), self._on_status)
+        self._heard: dict[str, float] = {}  # run -> when its learner last spoke of it (monotonic), bounded
+        self._started = time.monotonic()  # runs not heard of since this gateway started count from here
+        self._closed = threading.Event()
+        self._sweeper = threading.Thread(target=self._sweep_stale, name="stale-runs", daemon=True)
+        self._sweeper.start()
+
+    def _sweep_stale(self) -> None:
+        """Mark running runs stale once their learner has said nothing of them for ``stale_after_s``.
+
+        A learner reports every half second while a run is under way, so silence means it is gone
+        (killed, or cut off); a report that comes later makes the run running again.
+        """
+        while not self._closed.wait(min(self.stale_after_s / 4, 5.0)):
+            try:
+                now = time.monotonic()
+                running = [r.id for r in self.registry.runs.list("running", None, MAX_TRACKED_RUNS, 0)]
+                with self._lock:
+                    silent = [r for r in running if now - self._heard.get(r, self._started) >= self.stale_after_s]
+                for run_id in self.registry.runs.mark_stale(silent):
+                    log.warning("run %s is stale: its learner has said nothing of it for %.0f s",
+                                run_id, self.stale_after_s)
+            except Exception as exc:  # the sweep must outlive a busy database
+                log.error("could not check for stale runs: %s", exc)
 
     def submit(self, run: RunRequest, run_id: str) -> None:
         job = self._job(run, run_id)
@@ -90,6 +114,7 @@ class ZenohDispatcher:
         self.session.put(run_cancel_key(run_id), b"")
 
     def close(self) -> None:
+        self._closed.set()
         self._status.undeclare()
         self.session.close()
 
@@ -168,6 +193,13 @@ class ZenohDispatcher:
                             status.run_id, status.learner, owner or "no learner")
             return
         runs = self.registry.runs
+        self._heard[status.run_id] = time.monotonic()
+        if len(self._heard) > MAX_TRACKED_RUNS:
+            del self._heard[next(iter(self._heard))]
+        if status.status == "interrupted":
+            self._last_report.pop(status.run_id, None)
+            runs.interrupt(status.run_id, status.iteration)
+            return
         if status.status == "running":
             now = time.monotonic()
             if now - self._last_report.get(status.run_id, 0.0) >= PROGRESS_EVERY_S and status.total > 0:

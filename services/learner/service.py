@@ -27,7 +27,7 @@ import numpy as np
 
 from tendril.errors import InputError
 from tendril.files import write_json
-from tendril.gateway_client import GatewayClient
+from tendril.gateway_client import GatewayClient, GatewayError
 from tendril.policy_file import PolicyFile
 from tendril.wire import (
     LEARNER_JOBS_KEY,
@@ -47,6 +47,7 @@ from .train import job_scenario, train_job
 
 log = logging.getLogger("tendril.learner")
 STATUS_EVERY_S = 0.5
+ENDED = ("succeeded", "failed", "cancelled")  # a run the gateway has so is never resumed
 
 
 class PolicyUploader:
@@ -59,6 +60,16 @@ class PolicyUploader:
 
     def upload(self, policy: PolicyFile) -> int | None:
         return None if self.gateway is None else self.gateway.upload_policy(policy)
+
+    def run_status(self, run_id: str) -> str | None:
+        """What the gateway says of a run (GET /runs/{id}), or None when it cannot say (no gateway, refused, down)."""
+        if self.gateway is None:
+            return None
+        try:
+            return str(self.gateway.get_json(f"/runs/{run_id}", attempts=2)["status"])
+        except (GatewayError, KeyError, TypeError, ValueError) as exc:
+            log.info("could not ask the gateway about run %s: %s", run_id, exc)
+            return None
 
     def close(self) -> None:
         if self.gateway is not None:
@@ -130,6 +141,7 @@ class LearnerService:
         publishers = [self.session.declare_publisher(key) for key in
                       (learner_status_key(self.learner_id, job.run_id), run_status_key(job.run_id))]
         last = [0.0]
+        done_so_far = [0]
         started: list = []  # the run's RemoteRun once train_job has made it: its mean theta goes in each status
 
         def status(state: str, iteration: int, total: int, **extra) -> None:
@@ -139,6 +151,7 @@ class LearnerService:
                 publisher.put(message)
 
         def progress(done: int, total: int) -> None:
+            done_so_far[0] = done
             if time.monotonic() - last[0] >= STATUS_EVERY_S or done == total:
                 last[0] = time.monotonic()
                 status("running", done, total, theta=started[0].mean_theta() if started else None)
@@ -164,6 +177,7 @@ class LearnerService:
             if self._closing:  # the learner stops, not the run: it resumes at the next start
                 log.info("run %s paused; it resumes when the learner starts again", job.run_id)
                 keep_job = True
+                status("interrupted", min(done_so_far[0], total), total)
             else:
                 status("cancelled", 0, total)
         except Exception as exc:  # reported to whoever started the run, and logged
@@ -183,6 +197,11 @@ class LearnerService:
                 job = TrainJob.model_validate_json(path.read_text())
             except ValueError:
                 log.error("ignoring unreadable job file %s", path)
+                continue
+            ended = self.uploader.run_status(job.run_id)
+            if ended in ENDED:  # cancelled (or finished) while this learner was down: it must not run again
+                log.info("not resuming run %s: the gateway has it %s", job.run_id, ended)
+                path.unlink(missing_ok=True)
                 continue
             log.info("resuming run %s after a restart", job.run_id)
             self._start(job)

@@ -58,10 +58,13 @@ def up(
         "--data", help="registry, checkpoints, certificates and logs live here")] = Path(".tendril"),
     insecure: Annotated[bool, typer.Option(
         "--insecure", help="plain tcp/ without certificates or access control")] = False,
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="continue the run an earlier `tendril up` left unfinished (default: cancel it, start anew)")] = False,
 ) -> None:
     """Start router, robots, learner and gateway; train a planar policy through the gateway; show it."""
     try:
-        _up(exit_after_train, link_profile, iterations, executions, robots, seed, router_port, port, data, insecure)
+        _up(exit_after_train, link_profile, iterations, executions, robots, seed, router_port, port, data, insecure,
+            resume)
     except RuntimeError as exc:  # a service failed to start or the run failed: say which, no traceback
         Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False)
         raise typer.Exit(1) from None
@@ -81,7 +84,7 @@ def write_token(data: Path, token: str) -> Path:
 
 
 def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: int, robots: int, seed: int,
-        router_port: int, port: int, data: Path, insecure: bool) -> None:
+        router_port: int, port: int, data: Path, insecure: bool, resume: bool = False) -> None:
     from tendril.experiments.report import print_beside_paper
     from .gateway_client import GatewayClient
     from .processes import SIM_READY, ProcessGroup, port_in_use, start_api, start_learner, start_router, start_sim
@@ -139,9 +142,11 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
                 for sim in sims:
                     sim.wait_for(SIM_READY, STARTUP_TIMEOUT_S)
             start_api(group, endpoint, port, env=api_env, zenoh_config=config_of.get("api"))
+            gateway.wait_healthy(60.0, while_waiting=group.check)
+            # before the learner starts: it resumes the runs it holds unless the gateway has them ended
+            kept = settle_unfinished(gateway, resume, Console(stderr=True))
             start_learner(group, endpoint, data / "runs", api_url=url, env=learner_env,
                           zenoh_config=config_of.get("learner"))
-            gateway.wait_healthy(60.0, while_waiting=group.check)
         console.print(f"system up in {time.monotonic() - started:.1f} s: router {endpoint}, robots "
                       f"{', '.join(robot_ids)} (link {link_profile}), gateway {url}; logs in {data / 'logs'}")
         console.print(f"write token for the REST API: in {token_file} (Authorization: Bearer ...; "
@@ -151,9 +156,10 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
 
             console.print(f"secure plane: mTLS and access control; as an operator: --zenoh-config "
                           f"{plane.config('operator', OPERATOR_ID)}")
-        run = gateway.post_json("/runs", {"scenario": "planar", "robots": robot_ids, "iterations": iterations,
-                                          "seed": seed, "executions": executions})
-        policy_id = _follow_run(gateway, run["id"], console, stop, group)
+        if kept is None:
+            kept = gateway.post_json("/runs", {"scenario": "planar", "robots": robot_ids, "iterations": iterations,
+                                               "seed": seed, "executions": executions})["id"]
+        policy_id = _follow_run(gateway, kept, console, stop, group)
         table = gateway.get_json(f"/policies/{policy_id}/table")
         console.print(f"learned policy {policy_id} fetched over REST ({url}/policies/{policy_id}/table), "
                       f"{time.monotonic() - started:.1f} s after start:")
@@ -166,6 +172,32 @@ def _up(exit_after_train: bool, link_profile: str, iterations: int, executions: 
         while not stop.wait(0.5):
             group.check()
         console.print("stopping")
+
+
+UNFINISHED = ("queued", "running", "interrupted", "stale")
+
+
+def settle_unfinished(gateway: GatewayClient, resume: bool, console: Console) -> str | None:
+    """Runs an earlier `up` on this --data left unfinished: cancel them all, or keep the newest to resume.
+
+    Returns the kept run's id (None: start a new run). Never two runs at once: what is not kept is
+    cancelled before the learner, which would resume it, starts.
+    """
+    unfinished = [run for status in UNFINISHED
+                  for run in gateway.get_json(f"/runs?status={status}&limit=100")["runs"]]
+    unfinished.sort(key=lambda run: run["created_at"], reverse=True)
+    kept = unfinished[0] if resume and unfinished else None
+    for run in unfinished:
+        progress = run["progress"]
+        where = f"{run['status']} at {progress['iteration']}/{progress['total']}"
+        if run is kept:
+            console.print(f"resuming run {run['id']}, which an earlier `tendril up` left {where}", highlight=False,
+                          soft_wrap=True)
+            continue
+        gateway.post_json(f"/runs/{run['id']}/cancel", {})
+        console.print(f"run {run['id']} of an earlier `tendril up` was {where}: cancelled it, a new run starts "
+                      "(--resume continues it instead)", highlight=False, soft_wrap=True)
+    return None if kept is None else kept["id"]
 
 
 class StopSignal:

@@ -305,7 +305,8 @@ class RunStatus(_Message):
 
     run_id: str = Field(pattern=RUN_ID_PATTERN)
     learner: LearnerId
-    status: Literal["running", "succeeded", "failed", "cancelled"]
+    status: Literal["running", "interrupted", "succeeded", "failed", "cancelled"] = Field(
+        description="interrupted: the learner stopped with the run under way; it resumes when the learner starts")
     iteration: int = Field(ge=0, description="iterations done, over all executions")
     total: int = Field(ge=0)
     policy_id: int | None = Field(None, ge=1, description="the gateway's id of the stored policy, on success")

@@ -334,7 +334,8 @@ def test_a_run_in_progress_shows_live_on_its_page_in_a_real_browser(gateway, tmp
             page.screenshot(path=str(screenshot_path(tmp_path, "run_training")), full_page=True)
             assert gateway.post(f"/runs/{run['id']}/cancel").json()["status"] == "cancelled"
             expect(page.locator("#live-run .status")).to_have_text("cancelled", timeout=10_000)
-            assert page.evaluate("window.sameDocument") is None  # reloaded once, to show how it ended
+            # the status shows first; then the page reloads once, to show how the run ended
+            page.wait_for_function("window.sameDocument === undefined", timeout=10_000)
             browser.close()
     finally:
         gateway.post(f"/runs/{run['id']}/cancel")  # the robots are shared with the other tests

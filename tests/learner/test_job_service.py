@@ -31,7 +31,7 @@ def watch(session, run_id):
     def on_status(sample):
         status = RunStatus.model_validate_json(sample.payload.to_bytes())
         seen.append(status)
-        if status.status != "running":
+        if status.status not in ("running", "interrupted"):  # interrupted: it resumes when the learner is back
             done.set()
 
     return seen, done, session.declare_subscriber(run_status_key(run_id), on_status)
@@ -93,6 +93,7 @@ def test_a_stopped_learner_resumes_its_run_when_started_again(session, endpoint,
             time.sleep(0.05)
         assert first.stop() == 0  # SIGTERM: a clean stop
         assert (runs / "job-4" / "job.json").exists() and not done.is_set()
+        assert seen[-1].status == "interrupted" and seen[-1].iteration >= 500  # said so on its way out
         group.start("learner-again", argv, ready="tendril learner ready")
         assert done.wait(90)
     sub.undeclare()

@@ -13,7 +13,9 @@ from .db import Conflict, Database, NotFound, now
 
 MAX_ERROR_CHARS = 4000
 MAX_THETA_POINTS = 500  # of a run's theta history: a plot's worth, 40 bytes of row each
-ACTIVE = ("queued", "running")
+# Not ended: a run interrupted with its learner, or gone stale without reports, can still resume or be cancelled.
+ACTIVE = ("queued", "running", "interrupted", "stale")
+IN_ACTIVE = f"status IN ({', '.join('?' * len(ACTIVE))})"
 RUN_COLUMNS = "id, status, request, iteration, total, policy_id, error, created_at, started_at, finished_at, learner"
 
 
@@ -65,7 +67,7 @@ class RunStore:
     def assign_learner(self, run_id: str, learner: str) -> bool:
         """Record the learner that acknowledged a queued or running run; False if it has one or has ended."""
         with self._db.transaction() as tx:
-            changed = tx.execute("UPDATE runs SET learner = ? WHERE id = ? AND learner IS NULL AND status IN (?, ?)",
+            changed = tx.execute("UPDATE runs SET learner = ? WHERE id = ? AND learner IS NULL AND " + IN_ACTIVE,
                                  (learner, run_id, *ACTIVE)).rowcount
             if not changed:
                 self._exists(tx, run_id)
@@ -85,7 +87,7 @@ class RunStore:
         with self._db.transaction() as tx:
             changed = tx.execute(
                 "UPDATE runs SET status = 'running', iteration = ?, total = ?, started_at = COALESCE(started_at, ?) "
-                "WHERE id = ? AND status IN (?, ?)", (iteration, total, now(), run_id, *ACTIVE)).rowcount
+                "WHERE id = ? AND " + IN_ACTIVE, (iteration, total, now(), run_id, *ACTIVE)).rowcount
             if not changed:
                 self._exists(tx, run_id)
             elif theta is not None:
@@ -113,22 +115,41 @@ class RunStore:
             changed = tx.execute(
                 "UPDATE runs SET status = ?, policy_id = COALESCE(?, policy_id), error = ?, finished_at = ?, "
                 "iteration = CASE WHEN ? = 'succeeded' THEN total ELSE iteration END "
-                "WHERE id = ? AND status IN (?, ?)",
+                "WHERE id = ? AND " + IN_ACTIVE,
                 (status, policy_id, None if error is None else error[:MAX_ERROR_CHARS], now(), status,
                  run_id, *ACTIVE)).rowcount
             if not changed:
                 self._exists(tx, run_id)
         return bool(changed)
 
+    def interrupt(self, run_id: str, iteration: int) -> bool:
+        """Its learner stopped with the run under way (it resumes when that learner starts again). False once ended."""
+        with self._db.transaction() as tx:
+            changed = tx.execute("UPDATE runs SET status = 'interrupted', iteration = MAX(iteration, MIN(?, total)) "
+                                 "WHERE id = ? AND " + IN_ACTIVE, (iteration, run_id, *ACTIVE)).rowcount
+            if not changed:
+                self._exists(tx, run_id)
+        return bool(changed)
+
+    def mark_stale(self, run_ids: list[str]) -> list[str]:
+        """Of ``run_ids``, those still running are now stale: nothing was heard of them for too long."""
+        stale = []
+        with self._db.transaction() as tx:
+            for run_id in run_ids:
+                if tx.execute("UPDATE runs SET status = 'stale' WHERE id = ? AND status = 'running'", (run_id,)).rowcount:
+                    stale.append(run_id)
+        return stale
+
     def cancel(self, run_id: str) -> StoredRun:
         with self._db.transaction() as tx:
             changed = tx.execute("UPDATE runs SET status = 'cancelled', finished_at = ? "
-                                 "WHERE id = ? AND status IN (?, ?)", (now(), run_id, *ACTIVE)).rowcount
+                                 "WHERE id = ? AND " + IN_ACTIVE, (now(), run_id, *ACTIVE)).rowcount
             if not changed:
                 self._exists(tx, run_id)
         run = self.get(run_id)
         if not changed:
-            raise Conflict(f"run {run_id} has already {run.status}; only queued or running runs can be cancelled")
+            raise Conflict(f"run {run_id} has already {run.status}; only runs not yet ended ({', '.join(ACTIVE)}) "
+                           "can be cancelled")
         return run
 
     @staticmethod
