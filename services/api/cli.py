@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from tendril.options import ZenohConfig
+from tendril.processes import Interrupted
 
 
 def register(app: typer.Typer) -> None:
@@ -56,5 +57,8 @@ def api(
             return ZenohDispatcher(registry, settings.router_endpoint, config_file=settings.zenoh_config,
                                    stale_after_s=settings.api_run_stale_s)
 
-    uvicorn.run(create_app(settings, dispatcher), host=settings.api_host, port=settings.api_port, workers=1,
-                log_level="warning", access_log=False)
+    try:
+        uvicorn.run(create_app(settings, dispatcher), host=settings.api_host, port=settings.api_port, workers=1,
+                    log_level="warning", access_log=False)
+    except Interrupted:  # uvicorn shut down cleanly on the signal, then raised it again for the previous handler
+        pass
