@@ -193,9 +193,7 @@ class ZenohDispatcher:
                             status.run_id, status.learner, owner or "no learner")
             return
         runs = self.registry.runs
-        self._heard[status.run_id] = time.monotonic()
-        if len(self._heard) > MAX_TRACKED_RUNS:
-            del self._heard[next(iter(self._heard))]
+        remember(self._heard, status.run_id, time.monotonic())
         if status.status == "interrupted":
             self._last_report.pop(status.run_id, None)
             runs.interrupt(status.run_id, status.iteration)
@@ -203,7 +201,7 @@ class ZenohDispatcher:
         if status.status == "running":
             now = time.monotonic()
             if now - self._last_report.get(status.run_id, 0.0) >= PROGRESS_EVERY_S and status.total > 0:
-                self._remember_report(status.run_id, now)
+                remember(self._last_report, status.run_id, now)
                 runs.report_progress(status.run_id, min(status.iteration, status.total), status.total, status.theta)
             return
         self._last_report.pop(status.run_id, None)  # the run ends here
@@ -218,19 +216,19 @@ class ZenohDispatcher:
         elif status.status == "cancelled":  # already so if the gateway asked; else the learner did
             runs.finish(status.run_id, None, "the learner cancelled the run")
 
-    def _remember_report(self, run_id: str, when: float) -> None:
-        self._last_report[run_id] = when
-        if len(self._last_report) > MAX_TRACKED_RUNS:
-            del self._last_report[next(iter(self._last_report))]
-
     def _warn_once(self, about: str, message: str, *args) -> None:
         """Log a warning the first time only for ``about`` (a run or key), so a flood cannot flood the log."""
         if about in self._warned:
             return
-        self._warned[about] = None
-        if len(self._warned) > MAX_TRACKED_RUNS:
-            del self._warned[next(iter(self._warned))]
+        remember(self._warned, about, None)
         log.warning(message, *args)
+
+
+def remember(table: dict, key: str, value) -> None:
+    """``table[key] = value``, forgetting the oldest entry beyond MAX_TRACKED_RUNS: statuses come from the network."""
+    table[key] = value
+    if len(table) > MAX_TRACKED_RUNS:
+        del table[next(iter(table))]
 
 
 def refusal(payload: bytes) -> str:

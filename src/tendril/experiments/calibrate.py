@@ -37,7 +37,8 @@ def calibrate(
     """Print S_obj and I_avg per state of a candidate scene; on the planar lattice, the offline Table I per seed."""
     check_writable_dir(out)
     from tendril.core.feature_table import FeatureTable, FeatureTableEnv
-    from tendril.robot_sim.scene import RenderingUnavailable, TendrilScene
+    from tendril.robot_sim.kinematics import chain_frames
+    from tendril.robot_sim.scene import RenderingUnavailable
     from tendril.robot_sim.snapshot import write_snapshot
 
     from .table_protocol import run_table_protocol, seeds_summary
@@ -47,10 +48,10 @@ def calibrate(
     lattice = sc.lattice()
     try:
         data = write_snapshot(sc, out)
-        with TendrilScene(sc) as scene:
-            poses = [scene.tip_pose(s) for s in range(lattice.n_states)]
     except RenderingUnavailable as exc:
         raise InputError(f"cannot render: {exc}") from None
+    k = sc.robot.links_per_section  # the tip frame is the kinematics' own (TendrilScene.tip_pose): no second scene
+    poses = [chain_frames(lattice.configuration(s), lattice.section_lengths, k)[-1] for s in range(lattice.n_states)]
     rows = [{"state": name, "looks": view_direction(pose), "tip_m": np.round(pose[:3, 3], 3).tolist(),
              "I_avg": i, "S_obj": s} for name, pose, i, s in zip(data["states"], poses, data["I_avg"], data["S_obj"])]
     table = Table(title=f"{sc.name}: what each state's camera sees", box=box.SIMPLE_HEAD)
