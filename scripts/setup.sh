@@ -60,7 +60,7 @@ stamp=.venv/.tendril-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "setup: installing the project into .venv"
   .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -e ".[test]"
+  .venv/bin/python -m pip install -q -e ".[test,baseline]"
   # sapien pulls the GUI build of OpenCV, which shares the cv2 folder with the
   # headless build: remove it, then reinstall the headless build over the gap.
   if .venv/bin/python -m pip show -q opencv-python >/dev/null 2>&1; then
