@@ -51,16 +51,29 @@ if [ "${1:-}" = "--tests" ] && ! command -v strace >/dev/null && command -v apt-
   $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq strace >/dev/null
 fi
 
+# The registry tests run on a real PostgreSQL server too (tests/helpers/postgres.py runs initdb and pg_ctl).
+if [ "${1:-}" = "--tests" ] && ! ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1 && ! command -v pg_ctl >/dev/null \
+    && command -v apt-get >/dev/null; then
+  echo "setup: installing PostgreSQL for the registry tests"
+  sudo=""; [ "$(id -u)" = 0 ] || sudo="sudo"
+  $sudo apt-get update -qq
+  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null
+fi
+
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv"
   "$PY" -m venv .venv
 fi
-stamp=.venv/.tendril-installed
+# The tests also need the deep-RL baseline's torch (CPU build: where no local wheel of it is at hand,
+# PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu keeps pip from taking the CUDA one).
+extras=test
+[ "${1:-}" = "--tests" ] && extras=test,baseline
+stamp=.venv/.tendril-installed-${extras/,/-}
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-  echo "setup: installing the project into .venv"
+  echo "setup: installing the project into .venv ($extras)"
   .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -e ".[test,baseline]"
+  .venv/bin/python -m pip install -q -e ".[$extras]"
   # sapien pulls the GUI build of OpenCV, which shares the cv2 folder with the
   # headless build: remove it, then reinstall the headless build over the gap.
   if .venv/bin/python -m pip show -q opencv-python >/dev/null 2>&1; then

@@ -17,12 +17,13 @@ from .limits import RequestGate
 from .routers import aliases, health, policies, runs, web
 from .settings import ApiSettings, load_api_settings
 from .storage import open_registry
+from .storage.urls import shown
 
 log = logging.getLogger("tendril.api")
 
 
 def create_app(settings: ApiSettings | None = None, dispatcher: DispatcherFactory | None = None) -> FastAPI:
-    """The app over the registry at settings.db_path(); ``dispatcher`` builds the RunDispatcher
+    """The app over the registry at settings.registry_url(); ``dispatcher`` builds the RunDispatcher
     from the registry (without one, POST /runs answers 503).
 
     The database is opened when the app starts (ASGI lifespan) and closed when it
@@ -34,7 +35,9 @@ def create_app(settings: ApiSettings | None = None, dispatcher: DispatcherFactor
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        registry = open_registry(settings.db_path())
+        url = settings.registry_url()
+        registry = open_registry(url)  # migrates it to this gateway's schema first (storage/migrate.py)
+        log.info("registry: %s", shown(url))  # never the password
         learner = dispatcher(registry) if dispatcher is not None else None
         app.state.registry, app.state.dispatcher = registry, learner
         app.state.upload_limiter = anyio.CapacityLimiter(1)  # POST /policies parses in one thread: see there

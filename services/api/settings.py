@@ -14,8 +14,9 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from tendril.errors import InputError, problem_lines
 
+from .storage.urls import registry_url, sqlite_path
+
 MIB = 1024 * 1024
-SQLITE_URL_PREFIX = "sqlite:///"
 
 
 class ApiSettings(BaseSettings):
@@ -26,8 +27,10 @@ class ApiSettings(BaseSettings):
                                                                  "policies (POST /policies): the learners'")
     api_read_token_required: bool = Field(False, description="reads need the token too")
     api_insecure: bool = Field(False, description="allow writes without a token when none is set (local use only)")
-    db: Path = Field(Path("tendril-registry.db"), description="SQLite file of the registry")
-    database_url: str | None = Field(None, description="sqlite:///path; wins over db")
+    # repr=False: a PostgreSQL URL may carry a password
+    db: str = Field("tendril-registry.db", repr=False,
+                    description="the registry: a SQLite file path, sqlite:///PATH or postgresql://USER:PASS@HOST/DB")
+    database_url: str | None = Field(None, repr=False, description="the same as db, which it wins over")
     api_host: str = "127.0.0.1"
     api_port: int = Field(8000, ge=1, le=65535)
     api_run_stale_s: float = Field(60.0, gt=0, le=86400, description="a running run its learner says nothing "
@@ -48,17 +51,30 @@ class ApiSettings(BaseSettings):
         # TENDRIL_API_TOKEN= (empty) must not become a token that an empty header matches
         return token if token is not None and token.get_secret_value().strip() else None
 
-    @field_validator("database_url")
+    @field_validator("db", "database_url", mode="before")
     @classmethod
-    def _sqlite_only(cls, url: str | None) -> str | None:
-        if url is not None and (not url.startswith(SQLITE_URL_PREFIX) or len(url) == len(SQLITE_URL_PREFIX)):
-            raise ValueError(f"only {SQLITE_URL_PREFIX}<path> is supported for now, got {url.split(':', 1)[0]}:...")
-        return url
+    def _path_as_text(cls, where: object) -> object:
+        return str(where) if isinstance(where, Path) else where
 
-    def db_path(self) -> Path:
-        if self.database_url is not None:
-            return Path(self.database_url[len(SQLITE_URL_PREFIX):])
-        return self.db
+    @field_validator("db", "database_url")
+    @classmethod
+    def _a_registry_url(cls, where: str | None) -> str | None:
+        if where is not None:
+            try:
+                registry_url(where)
+            except InputError as exc:
+                raise ValueError(str(exc)) from None
+        return where
+
+    def registry_url(self):
+        """The registry's SQLAlchemy URL (sqlalchemy.engine.URL; print it with storage.urls.shown)."""
+        return registry_url(str(self.database_url if self.database_url is not None else self.db))
+
+    def db_path(self) -> Path | str:
+        """The registry's SQLite file, or for a server its URL as given (open_registry takes either)."""
+        url = self.registry_url()
+        path = sqlite_path(url)
+        return path if path is not None else str(self.database_url if self.database_url is not None else self.db)
 
     @property
     def writes_open(self) -> bool:

@@ -111,11 +111,14 @@ def test_run_requests_name_the_problem(client):
     assert reply.status_code == 422 and "warm_start: no policy with id 42" in reply.json()["detail"]
 
 
-def test_database_url_accepts_sqlite_only(tmp_path, monkeypatch):
+def test_database_url_accepts_sqlite_and_postgresql_only(tmp_path, monkeypatch):
     monkeypatch.setenv("TENDRIL_DATABASE_URL", f"sqlite:///{tmp_path}/x.db")
     assert load_api_settings().db_path() == tmp_path / "x.db"
-    monkeypatch.setenv("TENDRIL_DATABASE_URL", "postgresql://db/registry")
-    with pytest.raises(InputError, match="only sqlite:///<path> is supported"):
+    monkeypatch.setenv("TENDRIL_DATABASE_URL", "postgresql://tendril:secret@db/registry")
+    settings = load_api_settings()
+    assert settings.registry_url().drivername == "postgresql+psycopg" and "secret" not in repr(settings)
+    monkeypatch.setenv("TENDRIL_DATABASE_URL", "mysql://x/y")
+    with pytest.raises(InputError, match="cannot be on mysql://"):
         load_api_settings()
 
 

@@ -4,22 +4,29 @@ import pytest
 from tests.api.test_runs import RUN, wait_for
 from tests.helpers.gateway import AUTH, train_policy
 from tendril.api.schemas import RunRequest
-from tendril.api.storage import Conflict, open_registry
+from tendril.api.storage import Conflict
 
 
 def runs_table(registry) -> list[tuple]:
     return registry.db.read("SELECT * FROM runs ORDER BY id")
 
 
-@pytest.fixture()
-def registry(tmp_path):
-    registry = open_registry(tmp_path / "registry.db")
-    yield registry
-    registry.close()
-
-
 def test_the_schema_links_tables_by_foreign_keys_only(registry):
-    assert registry.db.read("SELECT name FROM sqlite_master WHERE type = 'trigger'") == []
+    if registry.db.dialect == "sqlite":
+        triggers = registry.db.read("SELECT name FROM sqlite_master WHERE type = 'trigger'")
+    else:
+        triggers = registry.db.read("SELECT tgname FROM pg_trigger WHERE NOT tgisinternal")
+    assert triggers == []
+    foreign_keys = {(table, target) for table in ("runs", "run_theta", "aliases", "tags", "checkpoints", "leases")
+                    for target in foreign_key_targets(registry, table)}
+    assert foreign_keys == {("runs", "policies"), ("run_theta", "runs"), ("aliases", "policies"),
+                            ("tags", "policies"), ("checkpoints", "runs"), ("leases", "runs")}
+
+
+def foreign_key_targets(registry, table: str) -> set[str]:
+    from sqlalchemy import inspect
+
+    return {fk["referred_table"] for fk in inspect(registry.db.engine).get_foreign_keys(table)}
 
 
 def test_storing_a_policy_alone_changes_no_run(registry):

@@ -126,7 +126,7 @@ def api_settings(tmp_path: Path, **overrides) -> ApiSettings:
 
 
 @contextmanager
-def gateway_process(db: Path, port: int, timeout: float = 30.0) -> Iterator[subprocess.Popen]:
+def gateway_process(db: Path, port: int, timeout: float = 90.0) -> Iterator[subprocess.Popen]:
     """`tendril api` as an operator starts it, on 127.0.0.1:port, ready when /health answers."""
     env = {**os.environ, "TENDRIL_DB": str(db), "TENDRIL_API_TOKEN": TOKEN}
     process = subprocess.Popen([str(Path(sys.executable).parent / "tendril"), "api", "--port", str(port)], env=env,
@@ -139,6 +139,8 @@ def gateway_process(db: Path, port: int, timeout: float = 30.0) -> Iterator[subp
                     break
             except httpx.TransportError:
                 if process.poll() is not None or time.monotonic() > deadline:
+                    if process.poll() is None:  # still starting: stop it, or reading its stderr waits forever
+                        process.kill()
                     error = process.stderr.read().decode()[-2000:]
                     raise RuntimeError(f"tendril api did not come up: {error}") from None
                 time.sleep(0.05)

@@ -1,88 +1,36 @@
-"""The registry's SQLite file: its connection, schema, migrations and transactions.
+"""The registry's database: its engine (SQLite file or PostgreSQL server), transactions and locks.
 
-One connection, shared by all request threads behind a lock: SQLite
-serialises writers anyway, and reads of the hot path are served from memory
-(policy versions are immutable, so their bytes can be cached forever).
-WAL with synchronous=FULL fsyncs each commit before the request returns, so
-an acknowledged upload survives a SIGKILL or a power cut.
-
-The tables are linked by foreign keys only: no trigger, and no store writes
-another's table (a run gets its policy through ``RunStore.finish`` alone).
+SQLite: WAL with synchronous=FULL fsyncs each commit before the request returns, so an
+acknowledged upload survives a SIGKILL or a power cut; every write transaction is BEGIN
+IMMEDIATE, so writers queue for the file's one write lock (busy timeout) instead of failing
+when a read turns into a write. PostgreSQL: READ COMMITTED writes, with a row lock or a
+transaction-scoped advisory lock (``lock``) where a value is computed from what is stored
+(versions, run order), so that several gateways on one server never compute the same one.
 """
 
 from __future__ import annotations
 
-import sqlite3
-import threading
+import hashlib
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 
+from sqlalchemy import Connection, CursorResult, Engine, create_engine, event, func, select, text
+from sqlalchemy.engine import URL
+from sqlalchemy.exc import DBAPIError
+
 from tendril.errors import InputError
 
-SCHEMA_VERSION = 3
-# A run's mean theta as its learner reported it, at most MAX_THETA_POINTS rows a run (runs.py thins them).
-RUN_THETA_TABLE = """
-CREATE TABLE IF NOT EXISTS run_theta (
-    run_id TEXT NOT NULL REFERENCES runs (id),
-    iteration INTEGER NOT NULL,
-    theta1 REAL NOT NULL,
-    theta2 REAL NOT NULL,
-    theta3 REAL NOT NULL,
-    PRIMARY KEY (run_id, iteration)
-) WITHOUT ROWID;
-"""
-SCHEMA = """
-CREATE TABLE policies (
-    id INTEGER PRIMARY KEY,
-    scenario TEXT NOT NULL,
-    robot TEXT NOT NULL,
-    version INTEGER NOT NULL,
-    checksum TEXT NOT NULL UNIQUE,
-    run_id TEXT NOT NULL,
-    created_at TEXT NOT NULL,
-    body BLOB NOT NULL,
-    UNIQUE (scenario, robot, version)
-);
-CREATE INDEX policies_by_scenario ON policies (scenario, id);
-CREATE TABLE policy_robots (
-    robot TEXT NOT NULL,
-    policy_id INTEGER NOT NULL REFERENCES policies (id),
-    PRIMARY KEY (robot, policy_id)
-) WITHOUT ROWID;
-CREATE TABLE tags (
-    policy_id INTEGER NOT NULL REFERENCES policies (id),
-    tag TEXT NOT NULL,
-    PRIMARY KEY (policy_id, tag)
-) WITHOUT ROWID;
-CREATE INDEX tags_by_tag ON tags (tag);
-CREATE TABLE aliases (
-    scenario TEXT NOT NULL,
-    alias TEXT NOT NULL,
-    policy_id INTEGER NOT NULL REFERENCES policies (id),
-    updated_at TEXT NOT NULL,
-    PRIMARY KEY (scenario, alias)
-) WITHOUT ROWID;
-CREATE TABLE runs (
-    id TEXT PRIMARY KEY,
-    status TEXT NOT NULL,
-    scenario TEXT NOT NULL,
-    request TEXT NOT NULL,
-    iteration INTEGER NOT NULL,
-    total INTEGER NOT NULL,
-    policy_id INTEGER REFERENCES policies (id),
-    error TEXT,
-    created_at TEXT NOT NULL,
-    started_at TEXT,
-    finished_at TEXT,
-    learner TEXT
-);
-""" + RUN_THETA_TABLE
-# Each step from the schema version before it; version 2 records the learner that took each run, version 3
-# the mean theta its learner reported as it trained (IF NOT EXISTS: a file whose version was set back by
-# hand may have the table already, and must still open).
-MIGRATIONS = {1: "ALTER TABLE runs ADD COLUMN learner TEXT;", 2: RUN_THETA_TABLE}
+from .migrate import migrate
+from .urls import registry_url, shown, sqlite_path
+
+BUSY_TIMEOUT_MS = 10_000
+SQLITE_PRAGMAS = ("PRAGMA journal_mode=WAL", "PRAGMA synchronous=FULL", "PRAGMA foreign_keys=ON",
+                  f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+WRITE = "tendril_write"  # execution option: this transaction writes (SQLite: BEGIN IMMEDIATE)
+QMARK = re.compile(r"'(?:[^']|'')*'|\?|:")  # a quoted literal, a ? parameter, or a colon
 
 
 class NotFound(LookupError):
@@ -98,50 +46,111 @@ def now() -> str:
 
 
 class Database:
-    def __init__(self, path: Path):
+    """One registry database, shared by the request threads through a small pool of connections."""
+
+    def __init__(self, where: str | Path | URL):
+        self.url = where if isinstance(where, URL) else registry_url(where)
+        self.dialect = self.url.get_backend_name()
+        # Several gateways may share a server: what another one may change must be read fresh.
+        self.shared = self.dialect != "sqlite"
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._conn = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
-            self._conn.execute("PRAGMA journal_mode=WAL")
-            self._conn.execute("PRAGMA synchronous=FULL")
-            self._conn.execute("PRAGMA foreign_keys=ON")
-            self._conn.execute("PRAGMA busy_timeout=10000")
-            self._migrate(path)
-        except (sqlite3.DatabaseError, OSError) as exc:
-            raise InputError(f"cannot open the registry database {path}: {exc}") from None
-        self._lock = threading.Lock()
-
-    def _migrate(self, path: Path) -> None:
-        version = self._conn.execute("PRAGMA user_version").fetchone()[0]
-        if version == 0:
-            self._conn.executescript(f"BEGIN; {SCHEMA} PRAGMA user_version={SCHEMA_VERSION}; COMMIT;")
-        elif version in MIGRATIONS:  # an older registry: upgraded in place, in one transaction
-            steps = " ".join(MIGRATIONS[v] for v in range(version, SCHEMA_VERSION))
-            self._conn.executescript(f"BEGIN; {steps} PRAGMA user_version={SCHEMA_VERSION}; COMMIT;")
-        elif version != SCHEMA_VERSION:
-            raise InputError(f"{path} has registry schema {version}; this gateway reads schema {SCHEMA_VERSION}")
+            self.engine = _sqlite_engine(self.url) if self.dialect == "sqlite" else _postgres_engine(self.url)
+            with self.begin() as conn:
+                migrate(conn, shown(self.url))
+        except (DBAPIError, OSError) as exc:
+            raise InputError(f"cannot open the registry database {shown(self.url)}: {first_line(exc)}") from None
 
     @contextmanager
-    def transaction(self) -> Iterator[sqlite3.Connection]:
-        with self._lock:
-            self._conn.execute("BEGIN IMMEDIATE")
-            try:
-                yield self._conn
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
-            self._conn.execute("COMMIT")
-
-    def read(self, sql: str, params: tuple = ()) -> list[tuple]:
-        with self._lock:
-            return self._conn.execute(sql, params).fetchall()
+    def begin(self) -> Iterator[Connection]:
+        """A write transaction: committed when the block ends, rolled back if it raises."""
+        with self.engine.connect() as conn:
+            conn.execution_options(**{WRITE: True})
+            with conn.begin():
+                yield conn
 
     @contextmanager
-    def snapshot(self) -> Iterator[sqlite3.Connection]:
+    def snapshot(self) -> Iterator[Connection]:
         """Several reads that no write can come between."""
-        with self._lock:
-            yield self._conn
+        with self.engine.connect() as conn:
+            if self.dialect == "postgresql":
+                conn.execution_options(isolation_level="REPEATABLE READ", postgresql_readonly=True)
+            with conn.begin():
+                yield conn
+
+    def fetch(self, statement) -> list:
+        with self.snapshot() as conn:
+            return list(conn.execute(statement))
+
+    def lock(self, conn: Connection, key: str) -> None:
+        """Hold ``key`` until the transaction ends: writers of one key queue, others go on.
+
+        SQLite needs nothing: BEGIN IMMEDIATE already gives each write transaction the whole file.
+        """
+        if self.dialect == "postgresql":
+            number = int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "big", signed=True)
+            conn.execute(select(func.pg_advisory_xact_lock(number)))
+
+    # Raw SQL in sqlite3's style (? parameters), on either backend: for tests and diagnostics, not the stores.
+    def read(self, sql: str, params: tuple = ()) -> list[tuple]:
+        with self.snapshot() as conn:
+            return [tuple(row) for row in conn.execute(*qmark(sql, params))]
+
+    @contextmanager
+    def transaction(self) -> Iterator[RawSql]:
+        with self.begin() as conn:
+            yield RawSql(conn)
 
     def close(self) -> None:
-        with self._lock:
-            self._conn.close()
+        self.engine.dispose()
+
+
+class RawSql:
+    def __init__(self, conn: Connection):
+        self._conn = conn
+
+    def execute(self, sql: str, params: tuple = ()) -> CursorResult:
+        return self._conn.execute(*qmark(sql, params))
+
+
+def qmark(sql: str, params: tuple) -> tuple:
+    """sqlite3's ``?`` parameters as SQLAlchemy's named ones (colons outside them escaped)."""
+    names = iter(range(len(params)))
+
+    def rewrite(match: re.Match) -> str:
+        token = match.group(0)
+        if token == "?":
+            return f":p{next(names)}"
+        return token.replace(":", "\\:")
+
+    return text(QMARK.sub(rewrite, sql)), {f"p{i}": value for i, value in enumerate(params)}
+
+
+def first_line(exc: BaseException) -> str:
+    cause = getattr(exc, "orig", None) or exc
+    return (str(cause).strip().splitlines() or [type(cause).__name__])[0]
+
+
+def _sqlite_engine(url: URL) -> Engine:
+    path = sqlite_path(url)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": BUSY_TIMEOUT_MS / 1000})
+
+    @event.listens_for(engine, "connect")
+    def configure(dbapi_connection, _record) -> None:
+        dbapi_connection.isolation_level = None  # no implicit BEGIN: "begin" below says which kind
+        cursor = dbapi_connection.cursor()
+        for pragma in SQLITE_PRAGMAS:
+            cursor.execute(pragma)
+        cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def begin(conn: Connection) -> None:
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if conn.get_execution_options().get(WRITE) else "BEGIN")
+
+    return engine
+
+
+def _postgres_engine(url: URL) -> Engine:
+    # pre-ping: a server restart or a failover drops pooled connections; the next request reconnects
+    return create_engine(url, pool_pre_ping=True, pool_size=5, max_overflow=10,
+                         connect_args={"connect_timeout": 10, "application_name": "tendril-gateway"})

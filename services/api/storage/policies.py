@@ -5,16 +5,21 @@ from __future__ import annotations
 import hashlib
 import json
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from cachetools import LRUCache
+from sqlalchemy import exists, func, insert, select
 
 from tendril.policy_file import PolicyFile
 
 from .db import Database, NotFound, now
+from .schema import aliases, policies, policy_robots, tags
+from .upsert import insert_ignoring_duplicates
 
 BODY_CACHE_BYTES = 256 * 1024 * 1024
-META_COLUMNS = "p.id, p.scenario, p.robot, p.version, p.checksum, p.run_id, p.created_at"
+MAX_CACHED_LABELS = 100_000  # policies whose labels are kept in memory (SQLite only: see PolicyStore)
+META = (policies.c.id, policies.c.scenario, policies.c.robot, policies.c.version, policies.c.checksum,
+        policies.c.run_id, policies.c.created_at)
 
 
 @dataclass(frozen=True)
@@ -88,14 +93,20 @@ class PolicyStore:
 
     def __init__(self, db: Database, cache_bytes: int = BODY_CACHE_BYTES):
         self._db = db
-        self._policies = PolicyCache(cache_bytes)  # versions are immutable: cached for good
-        # Tags and aliases change, but only through this object and the AliasStore: every write
-        # clears this cache (inside its transaction) instead of every read asking SQLite.
-        self._labels: dict[int, Labels] = {}
+        self._policies = PolicyCache(cache_bytes)  # versions are immutable: cached for good, on any backend
+        # Tags and aliases change. On SQLite only this gateway writes them (one gateway a file), through
+        # this object and the AliasStore, and every write clears this cache. On a shared server another
+        # gateway may write them at any time, so they are read fresh there: no cache at all.
+        self._cache_labels = not db.shared
+        self._labels: LRUCache[int, Labels] = LRUCache(maxsize=MAX_CACHED_LABELS)
+        self._labels_lock = threading.Lock()
+        self._labels_generation = 0  # counts writes of labels: a read that a write overtook caches nothing
 
     def add(self, policy: PolicyFile) -> tuple[PolicyMeta, bool]:
         """Store a new version, or return the stored one with the same checksum (created=False).
 
+        Versions are numbered 1, 2, ... per (scenario, robot), without gap or duplicate even when
+        several gateways store at once: the number is computed under that key's lock.
         Writes the policies and policy_robots tables only: no run is linked here, since a policy
         naming a run proves nothing; ``RunStore.finish`` links it, when the run's learner says so.
         """
@@ -103,33 +114,35 @@ class PolicyStore:
         checksum = checksum_of(body)
         robots = sorted(set(policy.provenance.robot))
         robot, scenario, run_id = ",".join(robots), policy.scenario.name, policy.provenance.run_id
-        with self._db.transaction() as tx:
-            row = tx.execute(f"SELECT {META_COLUMNS} FROM policies p WHERE checksum = ?", (checksum,)).fetchone()
+        with self._db.begin() as conn:
+            # the checksum covers scenario and robot, so an identical upload queues on the same key
+            self._db.lock(conn, f"policy-version:{scenario}\0{robot}")
+            row = conn.execute(select(*META).where(policies.c.checksum == checksum)).first()
             if row is not None:
                 return PolicyMeta(*row), False
-            version = tx.execute("SELECT COALESCE(MAX(version), 0) + 1 FROM policies WHERE scenario = ? AND robot = ?",
-                                 (scenario, robot)).fetchone()[0]
-            meta = PolicyMeta(0, scenario, robot, version, checksum, run_id, now())
-            cur = tx.execute("INSERT INTO policies (scenario, robot, version, checksum, run_id, created_at, body) "
-                             "VALUES (?, ?, ?, ?, ?, ?, ?)",
-                             (scenario, robot, version, checksum, run_id, meta.created_at, body))
-            meta = replace(meta, id=cur.lastrowid)
-            tx.executemany("INSERT INTO policy_robots (robot, policy_id) VALUES (?, ?)", [(r, meta.id) for r in robots])
-            self.labels_changed()  # "latest" of this scenario moved
-        return meta, True
+            version = conn.execute(select(func.coalesce(func.max(policies.c.version), 0) + 1).where(
+                policies.c.scenario == scenario, policies.c.robot == robot)).scalar_one()
+            created_at = now()
+            policy_id = conn.execute(insert(policies).values(
+                scenario=scenario, robot=robot, version=version, checksum=checksum, run_id=run_id,
+                created_at=created_at, body=body).returning(policies.c.id)).scalar_one()
+            conn.execute(insert(policy_robots), [{"robot": r, "policy_id": policy_id} for r in robots])
+        self.labels_changed()  # "latest" of this scenario moved
+        return PolicyMeta(policy_id, scenario, robot, version, checksum, run_id, created_at), True
 
     def peek(self, policy_id: int) -> StoredPolicy | None:
         """The policy if it is in memory, else None; never touches the database (safe in an event loop)."""
         return self._policies.get(policy_id)
 
     def peek_labels(self, policy_id: int) -> Labels | None:
-        return self._labels.get(policy_id)
+        with self._labels_lock:
+            return self._labels.get(policy_id)
 
     def get(self, policy_id: int) -> StoredPolicy:
         cached = self._policies.get(policy_id)
         if cached is not None:
             return cached
-        rows = self._db.read(f"SELECT {META_COLUMNS}, p.body FROM policies p WHERE id = ?", (policy_id,))
+        rows = self._db.fetch(select(*META, policies.c.body).where(policies.c.id == policy_id))
         if not rows:
             raise NotFound(f"no policy with id {policy_id}")
         stored = StoredPolicy(PolicyMeta(*rows[0][:-1]), rows[0][-1])
@@ -137,57 +150,62 @@ class PolicyStore:
         return stored
 
     def labels(self, policy_id: int) -> Labels:
-        cached = self._labels.get(policy_id)
+        cached = self.peek_labels(policy_id)
         if cached is not None:
             return cached
         scenario = self.get(policy_id).meta.scenario
+        generation = self._labels_generation
         with self._db.snapshot() as conn:
-            tags = [t for (t,) in conn.execute("SELECT tag FROM tags WHERE policy_id = ? ORDER BY tag", (policy_id,))]
-            aliases = [a for (a,) in conn.execute("SELECT alias FROM aliases WHERE policy_id = ?", (policy_id,))]
-            latest = conn.execute("SELECT MAX(id) FROM policies WHERE scenario = ?", (scenario,)).fetchone()[0]
-            labels = Labels(tags, sorted(aliases + (["latest"] if latest == policy_id else [])))
-            self._labels[policy_id] = labels
+            tag_list = list(conn.execute(select(tags.c.tag).where(tags.c.policy_id == policy_id)
+                                         .order_by(tags.c.tag)).scalars())
+            alias_list = list(conn.execute(select(aliases.c.alias).where(aliases.c.policy_id == policy_id)).scalars())
+            latest = conn.execute(select(func.max(policies.c.id)).where(policies.c.scenario == scenario)).scalar()
+            labels = Labels(tag_list, sorted(alias_list + (["latest"] if latest == policy_id else [])))
+        with self._labels_lock:
+            if self._cache_labels and generation == self._labels_generation:
+                self._labels[policy_id] = labels
         return labels
 
     def labels_changed(self) -> None:
-        """Forget every policy's labels; called inside the transaction of each write that moves one."""
-        self._labels.clear()
+        """Forget every policy's labels; called after the commit of each write that moves one (so a
+        read that began before the commit either sees the new count and caches nothing, or is cleared)."""
+        with self._labels_lock:
+            self._labels_generation += 1
+            self._labels.clear()
 
     def latest_id(self, scenario: str) -> int | None:
         """The newest version of a scenario (what its alias "latest" names), None if it has none."""
-        return self._db.read("SELECT MAX(id) FROM policies WHERE scenario = ?", (scenario,))[0][0]
+        return self._db.fetch(select(func.max(policies.c.id)).where(policies.c.scenario == scenario))[0][0]
 
     def list(self, scenario: str | None, robot: str | None, tag: str | None,
              limit: int, offset: int) -> list[PolicyMeta]:
         """Newest first."""
-        where, params = ["1"], []
+        query = select(*META)
         if scenario is not None:
-            where.append("p.scenario = ?")
-            params.append(scenario)
+            query = query.where(policies.c.scenario == scenario)
         if robot is not None:
-            where.append("EXISTS (SELECT 1 FROM policy_robots r WHERE r.policy_id = p.id AND r.robot = ?)")
-            params.append(robot)
+            query = query.where(exists().where(policy_robots.c.policy_id == policies.c.id,
+                                               policy_robots.c.robot == robot))
         if tag is not None:
-            where.append("EXISTS (SELECT 1 FROM tags t WHERE t.policy_id = p.id AND t.tag = ?)")
-            params.append(tag)
-        rows = self._db.read(f"SELECT {META_COLUMNS} FROM policies p WHERE {' AND '.join(where)} "
-                             "ORDER BY p.id DESC LIMIT ? OFFSET ?", (*params, limit, offset))
+            query = query.where(exists().where(tags.c.policy_id == policies.c.id, tags.c.tag == tag))
+        rows = self._db.fetch(query.order_by(policies.c.id.desc()).limit(limit).offset(offset))
         return [PolicyMeta(*row) for row in rows]
 
     def count(self) -> int:
-        return self._db.read("SELECT COUNT(*) FROM policies")[0][0]
+        return self._db.fetch(select(func.count()).select_from(policies))[0][0]
 
-    def add_tags(self, policy_id: int, tags: list[str]) -> list[str]:
+    def add_tags(self, policy_id: int, new_tags: list[str]) -> list[str]:
         self.get(policy_id)
-        with self._db.transaction() as tx:
-            tx.executemany("INSERT OR IGNORE INTO tags (policy_id, tag) VALUES (?, ?)", [(policy_id, t) for t in tags])
-            self.labels_changed()
+        with self._db.begin() as conn:
+            insert_ignoring_duplicates(conn, tags, [{"policy_id": policy_id, "tag": t} for t in new_tags])
+        self.labels_changed()
         return self.labels(policy_id).tags
 
     def remove_tag(self, policy_id: int, tag: str) -> list[str]:
         self.get(policy_id)
-        with self._db.transaction() as tx:
-            if tx.execute("DELETE FROM tags WHERE policy_id = ? AND tag = ?", (policy_id, tag)).rowcount == 0:
+        with self._db.begin() as conn:
+            gone = conn.execute(tags.delete().where(tags.c.policy_id == policy_id, tags.c.tag == tag)).rowcount
+            if gone == 0:
                 raise NotFound(f"policy {policy_id} has no tag {tag!r}")
-            self.labels_changed()
+        self.labels_changed()
         return self.labels(policy_id).tags
