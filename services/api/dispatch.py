@@ -15,6 +15,12 @@ through the RunStore it was built with:
   ``runs.finish(run_id, None, "what failed")`` on failure.
 
 All return False, changing nothing, once the run has finished or was cancelled.
+
+A dispatcher that places runs itself (the Zenoh one: several learners, robots leased per run) also
+uses ``leases.acquire`` before it hands a run out, ``runs.set_queued_reason`` while a run waits,
+``runs.assign_learner`` *before* sending (so that of two gateways only one sends), and
+``runs.reassign`` / ``runs.requeue`` when the run's learner is gone. A run that waits stays queued:
+``submit`` returns without raising.
 """
 
 from __future__ import annotations

@@ -16,8 +16,8 @@ import numpy as np
 
 from tendril.policy_file import PolicyFile
 
-THETA_COLOURS = ("#1f77b4", "#d62728", "#2ca02c")
-THETA_LABELS = ("θ₁  ΔI_avg", "θ₂  ΔS_obj", "θ₃  B (move)")
+THETA_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")  # the fourth: the centring feature's, if learnt
+THETA_LABELS = ("θ₁  ΔI_avg", "θ₂  ΔS_obj", "θ₃  B (move)", "θ₄  ΔC (centring)")
 SERIES_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")  # one per compared policy
 MAX_PLOT_POINTS = 800
 SVG_NS = "http://www.w3.org/2000/svg"
@@ -30,6 +30,12 @@ class Series:
     label: str
     at: np.ndarray
     history: np.ndarray
+
+
+def theta_rows(history) -> np.ndarray:
+    """A theta history as (n, components): 3 components, or 4 with the centring feature."""
+    rows = np.asarray(history, dtype=float)
+    return rows.reshape(len(rows), -1) if len(rows) else rows.reshape(0, 3)
 
 
 def nice_ticks(lo: float, hi: float, count: int = 5) -> list[float]:
@@ -95,7 +101,7 @@ def theta_figure(at, history, x_label: str = "iteration", empty: str = "No theta
                  width: float = 900.0, height: float = 330.0, last: float | None = None) -> str:
     """theta's three components against iteration, one line each, on an axis to ``last`` (default: the last
     point; a run still training gives its total, so its curves grow towards the end)."""
-    history = np.asarray(history, dtype=float).reshape(-1, 3)
+    history = theta_rows(history)
     if len(history) == 0:
         return f'<p class="empty">{escape(empty)}</p>'
     at = np.asarray(at, dtype=float)
@@ -104,9 +110,10 @@ def theta_figure(at, history, x_label: str = "iteration", empty: str = "No theta
     px, py = panel(parts, box, max(float(at[-1]), last or 0.0, 1.0), history, x_ticks=True)
     parts.append(f'<text class="axis-label" x="{(box[0] + box[2]) / 2:.0f}" y="{height - 6}" '
                  f'text-anchor="middle">{escape(x_label)}</text>')
-    for k, colour in enumerate(THETA_COLOURS):
+    shown = history.shape[1]
+    for k, colour in enumerate(THETA_COLOURS[:shown]):
         parts.append(polyline(at, history[:, k], px, py, colour, f'data-component="{k}"'))
-    legend(parts, box[2], box[1], list(zip(THETA_COLOURS, THETA_LABELS)))
+    legend(parts, box[2], box[1], list(zip(THETA_COLOURS[:shown], THETA_LABELS[:shown])))
     parts.append("</svg>")
     return "".join(parts)
 
@@ -131,16 +138,17 @@ def theta_comparison(series: list[Series], width: float = 900.0, panel_height: f
     if not drawn:
         return '<p class="empty">None of these policies kept a theta history.</p>'
     gap, top, right = 40.0, 24.0, width - 190.0  # each panel's name sits in the gap above it, clear of its lines
-    height = top + 3 * panel_height + 2 * gap + 44.0
+    panels = max(s.history.shape[1] for s in drawn)  # a fourth only when a policy learnt the centring feature
+    height = top + panels * panel_height + (panels - 1) * gap + 44.0
     last = max(max(float(s.at[-1]) for s in drawn), 1.0)
     parts = [svg_open(width, height, "theta against iteration, one line per policy")]
-    for k, name in enumerate(THETA_LABELS):
+    for k, name in enumerate(THETA_LABELS[:panels]):
         y_top = top + k * (panel_height + gap)
-        values = np.concatenate([s.history[:, k] for s in drawn])
-        px, py = panel(parts, (64.0, y_top, right, y_top + panel_height), last, values, x_ticks=k == 2)
+        values = np.concatenate([s.history[:, k] for s in drawn if s.history.shape[1] > k])
+        px, py = panel(parts, (64.0, y_top, right, y_top + panel_height), last, values, x_ticks=k == panels - 1)
         parts.append(f'<text class="panel-label" x="64" y="{y_top - 8:.0f}">{escape(name)}</text>')
         for j, s in enumerate(series):
-            if len(s.history):
+            if len(s.history) and s.history.shape[1] > k:
                 parts.append(polyline(s.at, s.history[:, k], px, py, SERIES_COLOURS[j % len(SERIES_COLOURS)],
                                       f'data-component="{k}" data-series="{j}"'))
     parts.append(f'<text class="axis-label" x="{(64 + right) / 2:.0f}" y="{height - 6}" '
@@ -152,4 +160,4 @@ def theta_comparison(series: list[Series], width: float = 900.0, panel_height: f
 
 def policy_series(label: str, policy: PolicyFile) -> Series:
     return Series(label, np.asarray(policy.theta_iterations(), dtype=float),
-                  np.asarray(policy.theta_history, dtype=float).reshape(-1, 3))
+                  theta_rows(policy.theta_history))

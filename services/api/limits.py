@@ -4,6 +4,8 @@ bytes received so far) and closes the connection, so an unread body is never wai
 
 from __future__ import annotations
 
+import re
+
 import anyio
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -13,6 +15,8 @@ from .errors import error
 from .settings import ApiSettings
 
 BODYLESS_METHODS = ("GET", "HEAD", "OPTIONS")
+# Writes a learner makes besides uploads, which its upload token may make too: its run's checkpoint.
+LEARNER_WRITES = (("PUT", re.compile(r"^/runs/[^/]+/checkpoint$")),)
 RETRY_AFTER_S = 1  # an upload takes well under a second to handle: by then a slot is likely free
 
 
@@ -49,9 +53,10 @@ class RequestGate:
         if scope["type"] != "http" or scope["method"] in BODYLESS_METHODS:
             await self.app(scope, receive, send)
             return
-        upload = (scope["method"], scope["path"].removeprefix(scope.get("root_path", ""))) in self.uploads
+        path = scope["path"].removeprefix(scope.get("root_path", ""))
+        upload = (scope["method"], path) in self.uploads
         try:
-            self._check_headers(scope, upload)
+            self._check_headers(scope, upload or learner_write(scope["method"], path))
             if upload and self.uploading >= self.settings.api_max_uploads:
                 raise Refused(503, f"{self.uploading} uploads are being handled, the most this gateway takes at once "
                                    "(TENDRIL_API_MAX_UPLOADS): try again shortly",
@@ -107,6 +112,11 @@ class RequestGate:
     def _too_big(self) -> Refused:
         return Refused(413, f"the request body is over the limit of {self.settings.api_max_body_bytes} bytes "
                             "(TENDRIL_API_MAX_BODY_BYTES)")
+
+
+def learner_write(method: str, path: str) -> bool:
+    """Whether METHOD PATH is one of LEARNER_WRITES, which the upload token may make (auth.require_upload)."""
+    return any(method == m and pattern.fullmatch(path) for m, pattern in LEARNER_WRITES)
 
 
 def replay(body: bytes, receive: Receive) -> Receive:

@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
 
 from tendril.files import builtin_scenarios
-from tendril.policy_file import PolicyFile
+from tendril.policy_file import PolicyFile, Theta
 from tendril.wire import BoundedRun, RobotId, RunFields
 
 # Aliases start with a letter so that no alias can be mistaken for a numeric id.
@@ -68,8 +68,8 @@ class PolicyList(ApiModel):
 
 class ThetaHistory(ApiModel):
     components: list[str] = Field(description="what each theta coefficient weighs")
-    theta: tuple[float, float, float]
-    theta_history: list[tuple[float, float, float]] = Field(
+    theta: Theta = Field(description="3 components, or 4 when the policy learnt the centring feature dC")
+    theta_history: list[Theta] = Field(
         description="mean theta over the run's executions, at most 2000 points (downsampled, first and last kept)")
     iterations: list[int] = Field(description="the iteration of each point of theta_history")
 
@@ -134,17 +134,26 @@ class Run(ApiModel):
     created_at: datetime
     started_at: datetime | None = Field(description="the first progress report")
     finished_at: datetime | None
+    learner: str | None = Field(None, description="the learner the run is assigned to; only its reports count")
+    queued_reason: str | None = Field(None, description="why a queued run waits (its robots are held, no learner "
+                                                        "is alive), else null")
 
 
 class RunList(ApiModel):
     runs: list[Run]
 
 
+class CheckpointStored(ApiModel):
+    run_id: str
+    seq: int = Field(description="the seq of the checkpoint the gateway now keeps for the run")
+    stored: bool = Field(description="false when the gateway had one as new already (it keeps the newest)")
+
+
 
 class RunTheta(ApiModel):
     components: list[str] = Field(description="what each theta coefficient weighs")
-    theta: tuple[float, float, float] | None = Field(description="the newest point: the run's mean theta now")
-    theta_history: list[tuple[float, float, float]] = Field(
+    theta: Theta | None = Field(description="the newest point: the run's mean theta now (3 or 4 components)")
+    theta_history: list[Theta] = Field(
         description="mean theta over the run's executions as its learner reported it while training, oldest first: "
                     "at most 500 points, thinned evenly as the run goes on (the newest is always kept)")
     iterations: list[int] = Field(description="the iteration of each point, counted over all executions")

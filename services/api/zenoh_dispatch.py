@@ -1,22 +1,26 @@
-"""The gateway's RunDispatcher over Zenoh: runs go to a learner, its reports come back.
+"""The gateway's RunDispatcher over Zenoh: runs go to one learner each, its reports come back.
 
-A run is handed over as a query on ``tendril/learner/jobs``: the learner's
-reply is the acknowledgement, so a run no learner takes fails at once with a
-message saying so, instead of waiting forever. The acknowledgement names the
-learner, which the RunStore records; reports are read on each learner's own
-key, ``tendril/learner/<learner>/runs/<run>/status``, whose ``<learner>`` must
-be the status's ``learner`` field, and count only when that is the learner that
-acknowledged the run. The router's access control lets only learner L put on
-L's key, so neither another learner nor anyone else can finish, fail or cancel
-a run; such statuses are ignored and logged once per run. (Without access
-control, ``--insecure``, the key is only a claim.)
+Learners are known by their liveliness tokens (fleet.py). A run is placed (assignment.py) on the live
+learner with the fewest active runs: its robots are leased first, the assignment is recorded in the
+registry, then the job goes as a query on that learner's own ``tendril/learner/<id>/jobs``, naming it as
+the assignee; the learner's reply is the acknowledgement. A run whose robots are held, or placed while
+no learner is alive, waits ``queued`` with the reason and is placed as soon as it can be. When a
+learner's token disappears its runs go, with their leases, to another live learner, which resumes them
+from the checkpoint they left with the gateway (PUT /runs/{id}/checkpoint); with none alive they wait.
 
-A run that names a ``link_profile`` has it set on its robots (those serving its
-scenario when it names none) before the job goes out, with a link change query
-on each ``tendril/<robot>/link``: learners may not change links, only operators
-and the gateway (docs/security.md); the learner checks that every robot reports
-the profile. A robot that does not answer or refuses fails the run at once, with
-a message naming it, like a run no learner takes.
+With no token in sight when a run is posted, the job goes on the shared ``tendril/learner/jobs`` (a
+single learner of an earlier version); a run nobody takes there fails at once with a message saying so.
+
+Reports are read on each learner's own key, ``tendril/learner/<learner>/runs/<run>/status``, whose
+``<learner>`` must be the status's ``learner`` field, and count only when that is the run's assigned
+learner. The router's access control lets only learner L put on L's key, so neither another learner nor
+anyone else can finish, fail or cancel a run; such statuses are ignored and logged once per run.
+(Without access control, ``--insecure``, the key is only a claim.)
+
+A run that names a ``link_profile`` has it set on its robots before the job goes out, with a link
+change query on each ``tendril/<robot>/link``: learners may not change links, only operators and the
+gateway (docs/security.md). A robot that does not answer or refuses fails the run, with a message
+naming it.
 """
 
 from __future__ import annotations
@@ -27,22 +31,19 @@ import threading
 import time
 from pathlib import Path
 
-from tendril.errors import InputError
-from tendril.files import load_builtin_scenario
-from tendril.policy_file import PolicyFile
-from tendril.robot_client import serving_robots, set_link_profile
 from tendril.wire import (
     LEARNER_JOBS_KEY,
     RunStatus,
-    TrainJob,
-    parse_job_accepted,
     parse_run_status,
     learner_status_key,
     run_cancel_key,
 )
 from tendril.zenoh_config import open_session
 
-from .schemas import RunRequest
+from .assignment import Assigner
+from .fleet import LiveLearners
+from .placing import Scheduler
+from .schemas import RunRequest, RunSpec
 from .storage import Conflict, NotFound, Registry
 
 log = logging.getLogger("tendril.api")
@@ -66,11 +67,14 @@ class ZenohDispatcher:
         self._last_report: dict[str, float] = {}
         self._held: dict[str, dict[str, RunStatus]] = {}  # run -> learner -> its latest status, while submitting
         self._warned: dict[str, None] = {}  # what was logged already, oldest first
-        # the learner's own status key: the ACL lets only learner L put on tendril/learner/L/runs/*/status
-        self._status = self.session.declare_subscriber(learner_status_key("*", "*"), self._on_status)
         self._heard: dict[str, float] = {}  # run -> when its learner last spoke of it (monotonic), bounded
         self._started = time.monotonic()  # runs not heard of since this gateway started count from here
         self._closed = threading.Event()
+        self.scheduler = Scheduler(registry)
+        self.fleet = LiveLearners(self.session, self.scheduler.learner_changed)
+        self.scheduler.start(Assigner(registry, self.session, self.fleet, job_timeout_s))
+        # the learner's own status key: the ACL lets only learner L put on tendril/learner/L/runs/*/status
+        self._status = self.session.declare_subscriber(learner_status_key("*", "*"), self._on_status)
         self._sweeper = threading.Thread(target=self._sweep_stale, name="stale-runs", daemon=True)
         self._sweeper.start()
 
@@ -93,13 +97,29 @@ class ZenohDispatcher:
                 log.error("could not check for stale runs: %s", exc)
 
     def submit(self, run: RunRequest, run_id: str) -> None:
-        job = self._job(run, run_id)
-        if run.link_profile is not None:
-            self._set_links(run)
+        self.scheduler.submit(run_id, run, self._hand_over_shared)
+
+    def cancel(self, run_id: str) -> None:
+        with self._lock:
+            self._last_report.pop(run_id, None)
+        self.session.put(run_cancel_key(run_id), b"")
+        self.scheduler.wake()  # its robots are free
+
+    def close(self) -> None:
+        self._closed.set()
+        self.scheduler.close()
+        self.fleet.close()
+        self._status.undeclare()
+        self.session.close()
+
+    def _hand_over_shared(self, run_id: str, request: RunSpec, robots: list[str]) -> None:
+        """The job on the shared key, to a single learner that holds no token: the learner that acknowledges
+        it becomes the run's. Statuses that overtake its acknowledgement are held until it is handled."""
+        job = self.scheduler.assigner.job(request, run_id, robots, None)
         with self._lock:
             self._held[run_id] = {}
         try:
-            learner = self._hand_over(job)
+            learner = self.scheduler.assigner.ask(LEARNER_JOBS_KEY, job, None)
             with self._lock:
                 self.registry.runs.assign_learner(run_id, learner)
                 for status in self._held.pop(run_id).values():
@@ -107,53 +127,6 @@ class ZenohDispatcher:
         finally:
             with self._lock:
                 self._held.pop(run_id, None)
-
-    def cancel(self, run_id: str) -> None:
-        with self._lock:
-            self._last_report.pop(run_id, None)
-        self.session.put(run_cancel_key(run_id), b"")
-
-    def close(self) -> None:
-        self._closed.set()
-        self._status.undeclare()
-        self.session.close()
-
-    def _job(self, run: RunRequest, run_id: str) -> TrainJob:
-        theta0 = None
-        if run.warm_start is not None:
-            stored = self.registry.policies.get(int(run.warm_start))
-            theta0 = PolicyFile.model_validate_json(stored.body).theta
-        # the fields the request and the job share (tendril.wire.RunFields) pass as they are, link_profile too
-        return TrainJob(**run.run_fields(), run_id=run_id, scenario=run.scenario, theta0=theta0,
-                        warm_start_from=None if run.warm_start is None else str(run.warm_start))
-
-    def _set_links(self, run: RunRequest) -> None:
-        """Set the run's link_profile on its robots, or on those serving its scenario when it names none
-        (the learner finds the same ones). RuntimeError names the robot that did not take it."""
-        robots = list(run.robots)
-        if not robots:
-            try:
-                robots = serving_robots(self.session, load_builtin_scenario(run.scenario))
-            except InputError as exc:
-                raise RuntimeError(f"no robot to set link_profile {run.link_profile!r} on: {exc}") from None
-        try:
-            set_link_profile(self.session, robots, run.link_profile, timeout_s=self.job_timeout_s)
-        except InputError as exc:  # it names the robot and the profile
-            raise RuntimeError(str(exc)) from None
-
-    def _hand_over(self, job: TrainJob) -> str:
-        """Send the job; the id of the learner that acknowledged it. RuntimeError when none took it."""
-        for reply in self.session.get(LEARNER_JOBS_KEY, payload=job.to_json(), timeout=self.job_timeout_s):
-            if reply.ok is None:
-                raise RuntimeError(refusal(reply.err.payload.to_bytes()))
-            try:
-                ack = parse_job_accepted(reply.ok.payload.to_bytes())
-            except InputError as exc:
-                raise RuntimeError(str(exc)) from None
-            if ack.accepted != job.run_id:
-                raise RuntimeError(f"learner {ack.learner} acknowledged run {ack.accepted!r}, not {job.run_id!r}")
-            return ack.learner
-        raise RuntimeError(f"no learner answered on {LEARNER_JOBS_KEY}; is `tendril learner` running?")
 
     def _on_status(self, sample) -> None:
         key = str(sample.key_expr)
@@ -215,6 +188,7 @@ class ZenohDispatcher:
             runs.finish(status.run_id, None, status.error or "the learner failed")
         elif status.status == "cancelled":  # already so if the gateway asked; else the learner did
             runs.finish(status.run_id, None, "the learner cancelled the run")
+        self.scheduler.wake()  # the run has ended: its robots are free
 
     def _warn_once(self, about: str, message: str, *args) -> None:
         """Log a warning the first time only for ``about`` (a run or key), so a flood cannot flood the log."""
@@ -230,10 +204,3 @@ def remember(table: dict, key: str, value) -> None:
     if len(table) > MAX_TRACKED_RUNS:
         del table[next(iter(table))]
 
-
-def refusal(payload: bytes) -> str:
-    """The learner's reason for refusing a job, from its error reply."""
-    try:
-        return str(json.loads(payload)["error"])
-    except (ValueError, KeyError, TypeError):
-        return "the learner refused the run"

@@ -99,6 +99,9 @@ def learner(
         "--runs-dir", help="checkpoints and results (TENDRIL_RUNS_DIR)")] = None,
     api_url: Annotated[str | None, typer.Option(
         "--api-url", help="gateway to upload policies to (TENDRIL_API_URL)")] = None,
+    checkpoint_push_s: Annotated[float, typer.Option(
+        "--checkpoint-push-s", min=0.05, max=3600, envvar="TENDRIL_CHECKPOINT_PUSH_S",
+        help="seconds between checkpoints left with the gateway, for another learner to take a run over")] = 5.0,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
     zenoh_config: ZenohConfig = None,
 ) -> None:
@@ -107,7 +110,7 @@ def learner(
     from tendril.processes import wait_for_stop_signal
     from tendril.settings import load_settings
     from tendril.security.identity import check_serves
-    from tendril.wire import LEARNER_JOBS_KEY
+    from tendril.wire import LEARNER_JOBS_KEY, learner_jobs_key
     from tendril.zenoh_config import config_document, document_endpoints, open_document
 
     from .service import LearnerService, PolicyUploader
@@ -121,10 +124,11 @@ def learner(
     check_serves(document, "learner", [settings.learner_id])
     session = open_document(document, settings.zenoh_config)
     service = LearnerService(session, Path(settings.runs_dir), PolicyUploader(settings.api_url, settings.api_token),
-                             settings.learner_id)
+                             settings.learner_id, checkpoint_push_s)
     target = f", uploading to {settings.api_url}" if settings.api_url else ""
     where = ", ".join(document_endpoints(document))
-    print(f"tendril learner ready: {settings.learner_id}, jobs on {LEARNER_JOBS_KEY} via {where}"
+    print(f"tendril learner ready: {settings.learner_id}, jobs on {learner_jobs_key(settings.learner_id)} and "
+          f"{LEARNER_JOBS_KEY} via {where}"
           f"{target}", flush=True)
     try:
         wait_for_stop_signal()

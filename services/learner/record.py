@@ -86,5 +86,5 @@ class ExecutionRecord:
         return self.agent
 
     def theta_history(self) -> np.ndarray:
-        """(iterations + 1, 3)."""
+        """(iterations + 1, n_features): 3, or 4 with the centring feature."""
         return np.asarray(self.history)

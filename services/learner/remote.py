@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import zenoh
 
 from tendril.core.features import image_features
+from tendril.core.motion import step_key
 from tendril.core.qac import QAC, Convergence, execution_rng
 from tendril.core.scenario import Scenario, Segmentation
 from tendril.errors import InputError
@@ -82,7 +83,7 @@ class RemoteExecution:
         # A fresh command id space per incarnation: replies to commands sent
         # before a restart can never be mistaken for answers to new ones.
         self.client = RobotClient(session, robot, run=f"{run_id}.e{spec.index}.i{incarnation}",
-                                  retransmit_s=retransmit_after(link), attempts=attempts)
+                                  retransmit_s=retransmit_after(link, self._work_s), attempts=attempts)
         self.agent: QAC | None = None
         self.history: list[list[float]] = []
         self.snapshot: ExecutionRecord | None = None  # the latest consistent record(), taken by the owning thread
@@ -106,7 +107,7 @@ class RemoteExecution:
     def run(self, on_step=None) -> QAC:
         """Run to the end (or until ``stop``); ``on_step(self)`` after each iteration."""
         try:  # time resends by this robot's own link, which may differ from the others'
-            self.client.retransmit_s = retransmit_after(self.client.info(timeout_s=5.0).link)
+            self.client.retransmit_s = retransmit_after(self.client.info(timeout_s=5.0).link, self._work_s)
         except NoReply:
             pass  # the first command's wait for the robot will say so
         if self.agent is None:
@@ -116,9 +117,9 @@ class RemoteExecution:
         while not self.agent.done:
             if self.stop.is_set():
                 raise Cancelled(self.spec.index)
-            reply = self._command("step", action=self.agent.action)
-            i_avg, s_obj = self._features(reply)
-            self.agent.observe(reply.meta.state, reply.meta.valid, i_avg, s_obj)
+            reply = self._command("step", action=self.agent.action, **self._draw())
+            i_avg, s_obj, centre = self._features(reply)
+            self.agent.observe(reply.meta.state, reply.meta.valid, i_avg, s_obj, centre)
             self.history.append(self.agent.theta.tolist())
             if on_step is not None:
                 on_step(self)
@@ -129,19 +130,38 @@ class RemoteExecution:
 
     def _start(self) -> None:
         reply = self._command("reset", state=self.spec.start_state)
-        i_avg, s_obj = self._features(reply)
+        i_avg, s_obj, centre = self._features(reply)
         self.agent = QAC.start(self.lattice, self.learning, execution_rng(self.seed, self.spec.index),
                                self.spec.start_state, i_avg, s_obj, theta0=self.theta0,
-                               convergence=Convergence(*self.convergence) if self.convergence else None)
+                               convergence=Convergence(*self.convergence) if self.convergence else None,
+                               centre=centre)
         self.history = [self.agent.theta.tolist()]
 
-    def _features(self, reply: StepReply) -> tuple[float, float]:
+    @property
+    def _work_s(self) -> float:
+        """The robot's time for a step: the default allowance plus the scenario's move duration."""
+        return 0.25 + self.scenario.motion.duration_s
+
+    def _draw(self) -> dict:
+        """With uncertain motion, the step's draw key (core/motion.py): fixed by (seed, execution, iteration),
+        so a resent or resumed step meets the same outcome, as the offline trainer's MotionEnv does."""
+        if not self.scenario.motion.uncertain:
+            return {}  # the command stays what it always was
+        return {"draw": step_key(self.seed, self.spec.index, self.agent.iteration)}
+
+    def _features(self, reply: StepReply) -> tuple[float, float, float | None]:
+        """(I_avg, S_obj) from the picture, and the robot's centre distance C when the run learns dC."""
         camera = self.scenario.camera
         check_camera_png(reply.png, camera.width, camera.height)  # before decoding, or keeping, a byte of it
+        centre = reply.meta.centre_distance if self.learning.centring else None
+        if self.learning.centring and centre is None:
+            raise RuntimeError(f"robot {self.robot} sends no centre_distance, which learning.features 'dC' needs: "
+                               "serve a scenario whose learning.features names 'dC' (e.g. tendril sim --scenario "
+                               "planar-centring)")
         name = self.lattice.state_name(reply.meta.state)
         if name not in self.images:
             self.images[name] = base64.b64encode(reply.png).decode()
-        return png_features(reply.png, self.scenario.segmentation)
+        return (*png_features(reply.png, self.scenario.segmentation), centre)
 
     def _command(self, op: str, **fields) -> StepReply:
         """Send until answered; when the robot stops answering, wait for it and resynchronise."""
@@ -171,7 +191,7 @@ class RemoteExecution:
             try:
                 info = self.client.info(timeout_s=1.0)
                 # the robot's link may have changed while it was away: time resends by the new one
-                self.client.retransmit_s = retransmit_after(info.link)
+                self.client.retransmit_s = retransmit_after(info.link, self._work_s)
                 log.info("robot %s is back; resynchronising at state %s", self.robot,
                             None if self.agent is None else self.agent.state)
                 return

@@ -44,7 +44,7 @@ class RunConfig(BaseModel):
     seed: int
     iterations: int = Field(ge=1)
     starts: list[int] = Field(min_length=1, description="start state of execution k")
-    theta0: tuple[float, float, float] | None = None
+    theta0: tuple[float, float, float] | tuple[float, float, float, float] | None = None  # one per feature
     warm_start_from: str | None = None
     patience: int | None = Field(None, ge=1, description="stop an execution once its policy is still this long")
     tolerance: float = Field(1e-3, gt=0.0)
@@ -72,7 +72,7 @@ class RemoteRun:
             live = sum(e.agent.iteration for e in self._live.values() if e.agent is not None)
             return live + self.config.iterations * len(self._done)
 
-    def mean_theta(self) -> tuple[float, float, float] | None:
+    def mean_theta(self) -> tuple[float, ...] | None:
         """The mean theta of the executions started so far (finished ones at their end), for status reports;
         None before any has started, or if it is not finite (a status may carry finite numbers only)."""
         with self._lock:
@@ -111,6 +111,15 @@ class RemoteRun:
 
     def cancel(self) -> None:
         self.stop.set()
+
+    def checkpoint_state(self) -> tuple[int, list[ExecutionRecord], list[ExecutionRecord]]:
+        """What live.json and the done files hold, for a checkpoint elsewhere (the gateway's): the
+        incarnation, the finished executions and the latest consistent snapshots of those under way."""
+        with self._lock:
+            done = [self._done[k] for k in sorted(self._done)]
+            live = {k: r for k, r in self._resumed_live.items() if k not in self._done}  # not started again yet
+            live.update({k: e.snapshot for k, e in self._live.items() if e.snapshot is not None})
+        return self.incarnation, done, [live[k] for k in sorted(live)]
 
     def _work(self, robot: str, todo: queue.Queue[int], saved_live: dict[int, ExecutionRecord]) -> None:
         while not self.stop.is_set():
@@ -195,3 +204,4 @@ class RemoteRun:
         for path in self.dir.glob("done-*.json"):
             record = ExecutionRecord.from_dict(json.loads(path.read_text()))
             self._done[record.index] = record
+        self._resumed_live = self._read_live()  # what a checkpoint holds of executions before they start again

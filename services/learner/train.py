@@ -40,6 +40,10 @@ def run_config(scenario: Scenario, *, iterations: int, seed: int, executions: in
     starts = starts or [default_start(seed, k, n_states) for k in range(executions)]
     if len(starts) != executions or not all(0 <= s < n_states for s in starts):
         raise InputError(f"need {executions} start states within 0..{n_states - 1}, got {starts}")
+    features = scenario.learning.features
+    if theta0 is not None and len(theta0) != len(features):  # a warm start from a policy of other features
+        raise InputError(f"theta0 has {len(theta0)} components; scenario {scenario.name!r} learns "
+                         f"{len(features)} features ({', '.join(features)})")
     return RunConfig(run_id=run_id or new_run_id(), scenario=scenario, seed=seed, iterations=iterations, starts=starts,
                      theta0=None if theta0 is None else tuple(map(float, theta0)), warm_start_from=warm_start_from,
                      patience=patience)

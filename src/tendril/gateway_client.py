@@ -24,7 +24,9 @@ from typing import Any
 import httpx
 from tenacity import RetryCallState, Retrying, retry_if_exception, stop_after_attempt, wait_exponential
 
+from .errors import InputError
 from .policy_file import PolicyFile
+from .run_checkpoint import LEARNER_HEADER, MAX_CHECKPOINT_BYTES
 
 log = logging.getLogger("tendril.gateway_client")
 
@@ -184,6 +186,38 @@ class GatewayClient:
                 raise exc.reworded(f"cannot reach the gateway at {self.base_url}: {exc.reason}") from None
             raise exc.reworded(f"the gateway has no policy {policy!r} for scenario {scenario!r}: {exc.reason}") from None
         return PolicyFile.model_validate_json(response.content)
+
+    def put_checkpoint(self, run_id: str, learner: str, body: bytes, attempts: int | None = None) -> dict[str, Any]:
+        """PUT /runs/{id}/checkpoint as ``learner`` (who must be the run's assignee): what the gateway kept,
+        ``{"run_id", "seq", "stored"}`` (``stored`` false: it has a newer one, of ``seq``)."""
+        return _json(self.request("PUT", f"/runs/{run_id}/checkpoint", content=body, attempts=attempts,
+                                  headers={"Content-Type": "application/json", LEARNER_HEADER: learner}))
+
+    def get_checkpoint(self, run_id: str, max_bytes: int = MAX_CHECKPOINT_BYTES) -> bytes | None:
+        """GET /runs/{id}/checkpoint: its bytes (read up to ``max_bytes``, InputError beyond), None if it has none."""
+        path = f"/runs/{run_id}/checkpoint"
+        try:
+            with self._http.stream("GET", path) as response:
+                if response.status_code == 404:
+                    return None
+                if not response.is_success:
+                    excerpt = response.read()[:EXCERPT_CHARS].decode(errors="replace")
+                    raise GatewayRefused(f"GET {path} failed: {response.status_code} {excerpt}", method="GET",
+                                         path=path, status=response.status_code, excerpt=excerpt)
+                declared = response.headers.get("Content-Length", "0")
+                if not declared.isdigit() or int(declared) > max_bytes:
+                    raise InputError(f"the checkpoint of run {run_id} is {declared} bytes, over the {max_bytes} "
+                                     "allowed")
+                chunks, size = [], 0
+                for chunk in response.iter_bytes():
+                    size += len(chunk)
+                    if size > max_bytes:
+                        raise InputError(f"the checkpoint of run {run_id} is over the {max_bytes} bytes allowed")
+                    chunks.append(chunk)
+        except httpx.HTTPError as exc:
+            raise GatewayUnavailable(f"GET {path}: the gateway does not answer ({exc})", method="GET", path=path,
+                                     reason=str(exc)) from None
+        return b"".join(chunks)
 
 
 def _retry_after(response: httpx.Response) -> float | None:

@@ -37,6 +37,7 @@ ROBOT_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 Op = Literal["reset", "step", "goto"]
 Reason = Literal["limit", "virtual", "collision"]
+MoveOutcome = Literal["reached", "failed", "slipped"]  # core/motion.py's Outcome
 
 
 def check_robot_id(robot: str) -> str:
@@ -92,6 +93,9 @@ class Command(_Message):
     op: Op
     action: StrictInt | None = Field(None, description="0-based action index (step only)")
     state: StrictInt | None = Field(None, description="0-based state index (reset and goto only)")
+    draw: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] | None = Field(
+        None, description="step only, optional: the step key a simulated robot's motion model draws its outcome "
+                          "with (core/motion.py), so a seeded run is reproducible whatever the link does")
 
     def to_json(self) -> bytes:
         # only the field its op takes: 'action' for step, 'state' for reset and goto
@@ -104,6 +108,8 @@ class Command(_Message):
                 raise ValueError("op 'step' takes 'action' and no 'state'")
         elif self.state is None or self.action is not None:
             raise ValueError(f"op {self.op!r} takes 'state' and no 'action'")
+        if self.draw is not None and self.op != "step":
+            raise ValueError("only op 'step' takes 'draw'")
         return self
 
 
@@ -116,11 +122,28 @@ class ReplyMeta(_Message):
     valid: bool
     reason: Reason | None = Field(description="why the command was refused; null when valid")
     stamp: float = Field(description="robot wall time (Unix seconds) when the command was applied")
+    # Only with a scenario's motion model on (core/motion.py), on a step that moved or tried to; left
+    # out of every dump otherwise, so without a motion model a reply is byte for byte what it was.
+    motion: MoveOutcome | None = Field(None, exclude_if=lambda v: v is None,
+                                       description="'reached', 'failed' (stayed put) or 'slipped' "
+                                                   "(landed on a neighbour of the target)")
+    target: int | None = Field(None, exclude_if=lambda v: v is None,
+                               description="the state the step commanded; 'state' is the one reached")
+    # Optional, so that replies of robots from before it stay valid (a 3-feature run needs none);
+    # left out when absent (exclude_if), so such a reply is written as it always was.
+    centre_distance: float | None = Field(
+        None, ge=0.0, le=1.0, exclude_if=lambda c: c is None,
+        description="the goal's distance from the image centre / half-diagonal in this reply's picture, by the "
+                    "robot's segmentation (1: no goal seen): the centring feature dC's cue (core/features.py)")
 
     @model_validator(mode="after")
     def _reason_iff_invalid(self) -> ReplyMeta:
         if self.valid != (self.reason is None):
             raise ValueError("reason must be null exactly when valid is true")
+        if (self.motion is None) != (self.target is None):
+            raise ValueError("motion and target come together")
+        if self.motion is not None and not self.valid:
+            raise ValueError("a refused command has no motion outcome")
         return self
 
 
@@ -171,6 +194,29 @@ RUN_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$"
 def learner_alive_key(learner_id: str) -> str:
     """A learner's own queryable: it answers while it serves (its health check asks here)."""
     return f"{KEY_ROOT}/learner/{check_robot_id(learner_id)}/alive"
+
+
+ALL_LEARNER_TOKENS = f"{KEY_ROOT}/learner/*"  # a liveliness subscriber here sees every learner come and go
+
+
+def learner_token_key(learner_id: str) -> str:
+    """A learner's liveliness token: it exists exactly while the learner's session does (the gateway's
+    view of who is alive; a SIGKILLed learner's token goes when the router drops its session)."""
+    return f"{KEY_ROOT}/learner/{check_robot_id(learner_id)}"
+
+
+def learner_of_token(key: str) -> str | None:
+    """The learner id a liveliness token's key names, or None if the key is not one."""
+    parts = key.split("/")
+    if len(parts) != 3 or parts[:2] != [KEY_ROOT, "learner"] or not ROBOT_ID_PATTERN.fullmatch(parts[2]):
+        return None
+    return parts[2]
+
+
+def learner_jobs_key(learner_id: str) -> str:
+    """A learner's own job queryable ("*" for all): the gateway sends each run to its one assignee here."""
+    learner = learner_id if learner_id == "*" else check_robot_id(learner_id)
+    return f"{KEY_ROOT}/learner/{learner}/jobs"
 
 
 def run_status_key(run_id: str) -> str:
@@ -289,8 +335,11 @@ class TrainJob(_Message, BoundedRun):
 
     run_id: str = Field(pattern=RUN_ID_PATTERN)
     scenario: JobScenario = Field(description="a built-in scenario's name, or a whole scenario object")
-    theta0: tuple[float, float, float] | None = Field(None, description="warm start: the stored policy's theta")
+    theta0: tuple[float, float, float] | tuple[float, float, float, float] | None = Field(
+        None, description="warm start: the stored policy's theta (one coefficient per learning.features)")
     warm_start_from: str | None = Field(None, description="the id of the policy theta0 came from")
+    learner: LearnerId | None = Field(None, description="the one learner the gateway assigned the run to; "
+                                                        "any other refuses it. null: whoever takes it (one learner)")
 
 
 class JobAccepted(_Message):
@@ -313,8 +362,9 @@ class RunStatus(_Message):
     error: str | None = Field(None, max_length=MAX_STATUS_ERROR_CHARS)
     # Optional, so that statuses of learners from before it stay valid; strict, so that a number sent as
     # a string or a bool is refused rather than coerced (NaN and infinities are refused for every message).
-    theta: tuple[StrictFloat, StrictFloat, StrictFloat] | None = Field(
-        None, description="mean theta over the run's executions so far (those started), for live plots")
+    theta: tuple[StrictFloat, StrictFloat, StrictFloat] | tuple[StrictFloat, StrictFloat, StrictFloat, StrictFloat] \
+        | None = Field(None, description="mean theta over the run's executions so far (those started), for live "
+                                         "plots; 4 components when the scenario's learning.features names dC")
 
 
 def parse_train_job(data: bytes) -> TrainJob:

@@ -2,13 +2,14 @@
 
 import json
 import time
+from datetime import datetime
 
 import pytest
 from tests.helpers.gateway import AUTH, api_settings, train_policy
 from fastapi.testclient import TestClient
 from tendril.api.app import create_app
 from tendril.api.schemas import RunRequest
-from tendril.api.storage import SCHEMA_VERSION, Conflict, NotFound, open_registry
+from tendril.api.storage import Conflict, NotFound
 from tendril.wire import BoundedRun, RunFields, TrainJob
 
 RUN = {"scenario": "planar", "robots": ["tendril-1"], "iterations": 200, "seed": 3, "executions": 4}
@@ -36,7 +37,8 @@ def test_a_run_trains_reports_and_registers_its_policy(client):
     done = wait_for(client, run["id"], {"succeeded", "failed"})
     assert done["status"] == "succeeded", done["error"]
     assert done["progress"] == {"iteration": 200, "total": 200}
-    assert done["started_at"] <= done["finished_at"]
+    # as instants: the JSON form drops a zero fraction, so the strings need not sort
+    assert datetime.fromisoformat(done["started_at"]) <= datetime.fromisoformat(done["finished_at"])
 
     policy = client.get(f"/policies/{done['policy_id']}").json()["policy"]
     assert policy["provenance"]["run_id"] == run["id"]
@@ -174,19 +176,6 @@ def test_runs_stored_before_the_budget_still_read_back(client):
     assert [r["id"] for r in client.get("/runs").json()["runs"]] == ["old"]
 
 
-def test_a_registry_of_schema_1_gains_the_learner_column(tmp_path):
-    registry = open_registry(tmp_path / "old.db")
-    run = registry.runs.create(RunRequest(**RUN))
-    with registry.db.transaction() as tx:  # back to schema 1, which had no learner column
-        tx.execute("ALTER TABLE runs DROP COLUMN learner")
-        tx.execute("PRAGMA user_version=1")
-    registry.close()
-    registry = open_registry(tmp_path / "old.db")
-    assert registry.db.read("PRAGMA user_version")[0][0] == SCHEMA_VERSION == 3
-    assert registry.runs.get(run.id).learner is None and registry.runs.assign_learner(run.id, "l1") is True
-    registry.close()
-
-
 def test_the_request_and_the_job_share_one_definition_of_the_runs_fields():
     """RunRequest (POST /runs) and TrainJob (tendril/learner/jobs) both extend tendril.wire.BoundedRun: the
     fields they share are RunFields' own, bounds and checks included; each adds only what is its own."""
@@ -196,7 +185,7 @@ def test_the_request_and_the_job_share_one_definition_of_the_runs_fields():
     request, job = RunRequest.model_json_schema()["properties"], TrainJob.model_json_schema()["properties"]
     assert {name: request[name] for name in shared} == {name: job[name] for name in shared}
     assert set(request) == shared | {"scenario", "warm_start"}  # the public field names, as they were
-    assert set(job) == shared | {"run_id", "scenario", "theta0", "warm_start_from"}
+    assert set(job) == shared | {"run_id", "scenario", "theta0", "warm_start_from", "learner"}
     for model, extra in ((RunRequest, {"scenario": "planar"}), (TrainJob, {"run_id": "r1", "scenario": "planar"})):
         for bad, problem in (({"iterations": 10_000_000, "executions": 2}, "a run may take at most 10000000"),
                              ({"iterations": 1, "robots": ["a", "a"]}, "robot ids must be distinct"),

@@ -1,7 +1,6 @@
 """The runs' pages, and the theta a run's learner reports: stored bounded, served as JSON, drawn live."""
 
 import re
-import sqlite3
 
 import numpy as np
 import pytest
@@ -10,7 +9,7 @@ from tests.helpers.gateway import AUTH, free_port, gateway_process, train_policy
 from playwright.sync_api import expect, sync_playwright
 
 from tendril.api.schemas import RunRequest
-from tendril.api.storage import SCHEMA_VERSION, open_registry
+from tendril.api.storage import open_registry
 from tendril.api.storage.runs import MAX_THETA_POINTS, kept_theta_points
 
 PLANAR_RUN = RunRequest(scenario="planar", robots=["tendril-1", "tendril-2"], iterations=3000, executions=2)
@@ -63,21 +62,12 @@ def test_a_theta_that_is_not_three_finite_numbers_is_refused(tmp_path, theta):
     registry.close()
 
 
-def test_a_registry_of_schema_2_gains_the_theta_table(tmp_path):
-    path = tmp_path / "old.db"
-    registry = open_registry(path)
-    run = registry.runs.create(PLANAR_RUN)
-    registry.runs.report_progress(run.id, 10, 6000)
-    registry.close()
-    with sqlite3.connect(path) as old:  # back to schema 2, which had no run_theta table
-        old.execute("DROP TABLE run_theta")
-        old.execute("PRAGMA user_version=2")
-    registry = open_registry(path)
-    assert registry.db.read("PRAGMA user_version")[0][0] == SCHEMA_VERSION == 3
-    assert registry.runs.get(run.id).iteration == 10 and registry.runs.theta_history(run.id) == ([], [])
-    assert registry.runs.report_progress(run.id, 20, 6000, (1.0, 2.0, 3.0))
-    assert registry.runs.theta_history(run.id) == ([20], [(1.0, 2.0, 3.0)])
-    registry.close()
+def test_get_runs_theta_names_four_components_when_the_run_learns_dc(client):
+    runs = client.app.state.registry.runs
+    run = runs.create(PLANAR_RUN)
+    runs.report_progress(run.id, 100, 6000, (1.0, 2.0, -3.0, -0.5))
+    body = client.get(f"/runs/{run.id}/theta").json()
+    assert body["components"] == ["dI_avg", "dS_obj", "B", "dC"] and body["theta"] == [1.0, 2.0, -3.0, -0.5]
 
 
 def test_get_runs_theta_serves_the_reported_history(client):

@@ -347,13 +347,14 @@ STATUS = b'{"run_id": "r1", "learner": "l1", "status": "running", "iteration": 3
 def test_a_status_may_carry_theta_and_one_from_before_theta_stays_valid():
     assert parse_run_status(STATUS + b"}").theta is None  # what learners sent before theta
     assert parse_run_status(STATUS + b', "theta": [0.5, 6, -10.25]}').theta == (0.5, 6.0, -10.25)
+    assert parse_run_status(STATUS + b', "theta": [0.5, 6, -10.25, -4]}').theta == (0.5, 6.0, -10.25, -4.0)  # with dC
 
 
 @pytest.mark.parametrize("theta, says", [
-    ('["0.5", 1, 2]', "theta.0: Input should be a valid number"), ("[true, 1, 2]", "theta.0"),
-    ("[NaN, 1, 2]", "finite number"), ("[1e999, 1, 2]", "finite number"), ("[1, 2]", "theta.2"),
-    ("[1, 2, 3, 4]", "at most 3 items"),
+    ('["0.5", 1, 2]', "0: Input should be a valid number"), ("[true, 1, 2]", "0: Input should be a valid number"),
+    ("[NaN, 1, 2]", "finite number"), ("[1e999, 1, 2]", "finite number"), ("[1, 2]", "Field required"),
+    ("[1, 2, 3, 4, 5]", "at most 4 items"),
 ])
-def test_a_status_whose_theta_is_not_three_finite_numbers_is_refused(theta, says):
+def test_a_status_whose_theta_is_not_three_or_four_finite_numbers_is_refused(theta, says):
     with pytest.raises(InputError, match=says):
         parse_run_status(STATUS + f', "theta": {theta}}}'.encode())

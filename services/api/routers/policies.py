@@ -33,6 +33,12 @@ from tendril.api.views import detail_bytes, download_filename, summary
 router = APIRouter(tags=["policies"], responses=ERROR_RESPONSES)
 IdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="the policy's numeric id")]
 THETA_COMPONENTS = ["dI_avg", "dS_obj", "B"]
+CENTRING_COMPONENT = "dC"  # a fourth coefficient: the policy learnt the centring feature (core/features.py)
+
+
+def theta_components(n: int) -> list[str]:
+    """What each of a theta's ``n`` coefficients weighs: the paper's three, then dC if there is a fourth."""
+    return THETA_COMPONENTS + [CENTRING_COMPONENT] * (n - len(THETA_COMPONENTS))
 UPLOAD_PATH = "/policies"  # POST: the uploads app.py's RequestGate bounds in number
 # The upload reads its body itself (see upload_policy), so its schema is declared here; PolicyFile
 # is in the components because GET .../download answers with it.
@@ -106,7 +112,8 @@ async def policy_theta(policy_id: IdPath, reg: Annotated[Registry, Depends(regis
     """The final theta and the mean theta against iteration (empty when the learner kept none)."""
     body = json.loads((await stored_policy(reg.policies, policy_id)).body)
     iterations = history_iterations(len(body["theta_history"]), body["provenance"]["iterations"])
-    theta = {"components": THETA_COMPONENTS, "theta": body["theta"], "theta_history": body["theta_history"],
+    theta = {"components": theta_components(len(body["theta"])), "theta": body["theta"],
+             "theta_history": body["theta_history"],
              "iterations": iterations}
     return Response(json.dumps(theta), media_type="application/json")
 

@@ -5,16 +5,20 @@ from __future__ import annotations
 import logging
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Path, Query, status
+from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Request, Response, status
+from starlette.concurrency import run_in_threadpool
 
-from tendril.api.auth import require_read, require_write
+from tendril.run_checkpoint import LEARNER_HEADER, MAX_CHECKPOINT_BYTES, RunCheckpoint
+from tendril.wire import ROBOT_ID_PATTERN
+
+from tendril.api.auth import require_read, require_upload, require_write
 from tendril.api.deps import dispatcher, optional_dispatcher, registry
 from tendril.api.dispatch import RunDispatcher
-from tendril.api.errors import ERROR_RESPONSES
-from tendril.api.schemas import Run, RunList, RunRequest, RunStatus, RunTheta, ScenarioName
-from tendril.api.storage import NotFound, Registry
+from tendril.api.errors import ERROR_RESPONSES, body_as
+from tendril.api.schemas import CheckpointStored, Run, RunList, RunRequest, RunStatus, RunTheta, ScenarioName
+from tendril.api.storage import NotFound, Registry, StoredRun
 from tendril.api.views import run_view
-from .policies import THETA_COMPONENTS
+from .policies import theta_components
 
 router = APIRouter(tags=["runs"], responses=ERROR_RESPONSES)
 log = logging.getLogger("tendril.api")
@@ -34,7 +38,7 @@ def start_run(request: RunRequest, reg: Annotated[Registry, Depends(registry)],
         learner.submit(resolved, run.id)
     except Exception as exc:  # whatever the dispatcher raised: the run must not stay queued forever
         reg.runs.finish(run.id, None, f"the run was not handed to a learner: {exc}")
-    return run_view(reg.runs.get(run.id))
+    return run_body(reg.runs.get(run.id))
 
 
 @router.get("/runs", response_model=RunList, dependencies=[Depends(require_read)])
@@ -42,12 +46,12 @@ def list_runs(reg: Annotated[Registry, Depends(registry)], status: RunStatus | N
               scenario: ScenarioName | None = None, limit: Annotated[int, Query(ge=1, le=1000)] = 100,
               offset: Annotated[int, Query(ge=0, le=2**62)] = 0) -> RunList:
     """Newest first."""
-    return RunList(runs=[run_view(r) for r in reg.runs.list(status, scenario, limit, offset)])
+    return RunList(runs=[run_body(r) for r in reg.runs.list(status, scenario, limit, offset)])
 
 
 @router.get("/runs/{run_id}", response_model=Run, dependencies=[Depends(require_read)])
 def get_run(run_id: RunIdPath, reg: Annotated[Registry, Depends(registry)]) -> Run:
-    return run_view(reg.runs.get(run_id))
+    return run_body(reg.runs.get(run_id))
 
 
 @router.get("/runs/{run_id}/theta", response_model=RunTheta, dependencies=[Depends(require_read)])
@@ -55,7 +59,8 @@ def get_run_theta(run_id: RunIdPath, reg: Annotated[Registry, Depends(registry)]
     """The mean theta its learner reported as the run trained (empty before the first report, and for
     runs of learners that report none); the run's policy keeps the full history once it is done."""
     iterations, history = reg.runs.theta_history(run_id)
-    return RunTheta(components=THETA_COMPONENTS, theta=history[-1] if history else None, theta_history=history,
+    return RunTheta(components=theta_components(len(history[-1]) if history else 3),
+                    theta=history[-1] if history else None, theta_history=history,
                     iterations=iterations)
 
 
@@ -69,7 +74,51 @@ def cancel_run(run_id: RunIdPath, reg: Annotated[Registry, Depends(registry)],
             learner.cancel(run_id)
         except Exception:  # the cancel is recorded; a learner that missed it finds its reports refused
             log.exception("the learner could not be told to cancel run %s", run_id)
-    return run_view(run)
+    return run_body(run)
+
+
+@router.put("/runs/{run_id}/checkpoint", response_model=CheckpointStored, dependencies=[Depends(require_upload)],
+            openapi_extra={"requestBody": {"required": True, "content": {"application/json": {}}}})
+async def put_checkpoint(run_id: RunIdPath, request: Request, reg: Annotated[Registry, Depends(registry)],
+                         learner: Annotated[str, Header(alias=LEARNER_HEADER, pattern=ROBOT_ID_PATTERN.pattern,
+                                                        description="the learner sending it")]) -> CheckpointStored:
+    """Keep the run's newest checkpoint (the write or upload token). It counts only from the run's assignee,
+    the learner named in the header, checked with the size before the body is parsed: 409 otherwise, and
+    413 beyond MAX_CHECKPOINT_BYTES. An older one than kept is answered with ``stored: false``."""
+    declared = request.headers.get("content-length")
+    if declared is None or not declared.isdigit():
+        raise HTTPException(411, "a checkpoint needs a Content-Length header")
+    if int(declared) > MAX_CHECKPOINT_BYTES:
+        raise HTTPException(413, f"a checkpoint may be at most {MAX_CHECKPOINT_BYTES} bytes, not {declared}")
+    body = await request.body()  # the RequestGate has read it, within api_max_body_bytes
+    if len(body) > MAX_CHECKPOINT_BYTES:
+        raise HTTPException(413, f"a checkpoint may be at most {MAX_CHECKPOINT_BYTES} bytes")
+    run = await run_in_threadpool(reg.runs.get, run_id)
+    if run.learner != learner:
+        raise HTTPException(409, f"run {run_id} is assigned to {run.learner or 'no learner'}, not to {learner}")
+    checkpoint = await run_in_threadpool(body_as, RunCheckpoint, body, request.headers.get("content-type"))
+    if (checkpoint.run_id, checkpoint.learner) != (run_id, learner):
+        raise HTTPException(422, f"the checkpoint is of run {checkpoint.run_id} by {checkpoint.learner}, "
+                                 f"not of run {run_id} by {learner}")
+    stored = await run_in_threadpool(reg.checkpoints.put, run_id, checkpoint.seq, body)
+    kept = checkpoint.seq if stored else (await run_in_threadpool(reg.checkpoints.get, run_id)).seq
+    return CheckpointStored(run_id=run_id, seq=kept, stored=stored)
+
+
+@router.get("/runs/{run_id}/checkpoint", dependencies=[Depends(require_read)],
+            responses={200: {"content": {"application/json": {}}, "description": "the newest checkpoint's JSON"}})
+def get_checkpoint(run_id: RunIdPath, reg: Annotated[Registry, Depends(registry)]) -> Response:
+    """The run's newest checkpoint as its learner sent it (404 when it has none: not started, or ended)."""
+    reg.runs.get(run_id)
+    found = reg.checkpoints.get(run_id)
+    if found is None:
+        raise NotFound(f"run {run_id} has no checkpoint")
+    return Response(found.body, media_type="application/json", headers={"X-Tendril-Checkpoint-Seq": str(found.seq)})
+
+
+def run_body(run: StoredRun) -> Run:
+    """A run's response body: run_view's, with the learner it is assigned to and why it waits, if it does."""
+    return run_view(run).model_copy(update={"learner": run.learner, "queued_reason": run.queued_reason})
 
 
 def warm_start_id(reg: Registry, request: RunRequest) -> int | None:

@@ -14,10 +14,12 @@ connect at all. The roles, on the keys of docs/protocol.md:
   (``tendril health sim``).
 - ``learner`` NAME: commands every robot (``tendril/*/cmd``), watches their
   ``camera`` and ``state``, asks ``tendril/*/info``; never touches a ``link``.
-  Serves ``tendril/learner/jobs`` and ``tendril/learner/NAME/alive``, puts
+  Serves ``tendril/learner/jobs``, its own ``tendril/learner/NAME/jobs`` and
+  ``tendril/learner/NAME/alive``, puts
   ``tendril/learner/runs/*/status``, receives ``.../cancel``, may hold the
   liveliness token ``tendril/learner/NAME``.
-- ``gateway``: hands out runs (queries ``tendril/learner/jobs``), cancels them
+- ``gateway``: hands out runs (queries ``tendril/learner/jobs`` and each
+  learner's ``tendril/learner/*/jobs``), cancels them
   (puts ``tendril/learner/runs/*/cancel``), follows ``.../status``, asks
   ``tendril/*/info``, watches learners' liveliness (``tendril/learner/*``).
 - ``operator``: everything on ``tendril/**``: commands, links, jobs.

@@ -91,6 +91,7 @@ def _robot(name: str) -> list[Rule]:
 def _learner(name: str) -> list[Rule]:
     alive = f"{KEY_ROOT}/learner/{name}/alive"
     jobs = f"{KEY_ROOT}/learner/jobs"
+    own_jobs = f"{KEY_ROOT}/learner/{name}/jobs"  # the runs the gateway assigns to this learner alone
     runs = f"{KEY_ROOT}/learner/runs"
     robots = f"{KEY_ROOT}/*"
     return [
@@ -102,8 +103,8 @@ def _learner(name: str) -> list[Rule]:
         # robot discovery and info; its own alive key for `tendril health learner`
         Rule("query", ("query",), INGRESS, (f"{robots}/info", alive)),
         Rule("query-reply", ("reply",), EGRESS, (f"{robots}/info", alive)),
-        Rule("serve", ("declare_queryable", "reply"), INGRESS, (jobs, alive)),
-        Rule("queried", ("query",), EGRESS, (jobs, alive, f"{KEY_ROOT}/learner/*/alive")),
+        Rule("serve", ("declare_queryable", "reply"), INGRESS, (jobs, own_jobs, alive)),
+        Rule("queried", ("query",), EGRESS, (jobs, own_jobs, alive, f"{KEY_ROOT}/learner/*/alive")),
         # its own status key, which the gateway believes, and the shared one for watchers
         Rule("report", ("put",), INGRESS, (f"{KEY_ROOT}/learner/{name}/runs/*/status", f"{runs}/*/status")),
         Rule("liveliness", ("liveliness_token",), INGRESS, (f"{KEY_ROOT}/learner/{name}",)),
@@ -112,14 +113,15 @@ def _learner(name: str) -> list[Rule]:
 
 def _gateway() -> list[Rule]:
     jobs = f"{KEY_ROOT}/learner/jobs"
+    assigned = f"{KEY_ROOT}/learner/*/jobs"  # each learner's own: a run goes to its one assignee
     runs = f"{KEY_ROOT}/learner/runs"
     info = f"{KEY_ROOT}/*/info"
     # the gateway sets a run's link_profile on its robots before handing the run out: a link query
     # with a LinkChange payload, answered with the new link (no put on link: that is answered by nothing)
     link = f"{KEY_ROOT}/*/link"
     return [
-        Rule("query", ("query",), INGRESS, (jobs, info, link)),
-        Rule("query-reply", ("reply",), EGRESS, (jobs, info, link)),
+        Rule("query", ("query",), INGRESS, (jobs, assigned, info, link)),
+        Rule("query-reply", ("reply",), EGRESS, (jobs, assigned, info, link)),
         Rule("cancel", ("put",), INGRESS, (f"{runs}/*/cancel",)),
         _publisher(),  # it uses session.put today; a declared publisher must not break silently
         Rule("subscribe", ("declare_subscriber",), INGRESS, (f"{KEY_ROOT}/learner/*/runs/*/status",)),
