@@ -19,8 +19,10 @@ import cv2
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
+from tendril.core.features import centre_distance
+from tendril.core.motion import motion_uniforms
 from tendril.errors import describe_briefly
-from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, Reason, ReplyMeta, RunId, Seq
+from tendril.wire import MAX_COMMAND_BYTES, Command, ErrorReply, MoveOutcome, Reason, ReplyMeta, RunId, Seq
 
 if TYPE_CHECKING:
     from .scene import TendrilScene
@@ -83,10 +85,15 @@ def _echoable(adapter: TypeAdapter, value: object) -> object | None:
 class CommandHandler:
     """One robot's command rules over its scene. Not thread-safe: one caller at a time."""
 
-    def __init__(self, scene: TendrilScene, clock: Callable[[], float] = time.time) -> None:
+    def __init__(self, scene: TendrilScene, clock: Callable[[], float] = time.time,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         self.scene = scene
         self.lattice = scene.lattice
         self.clock = clock
+        self.sleep = sleep  # a move takes motion.duration_s (tests pass a recorder)
+        motion = scene.scenario.motion
+        # steps that carry no draw key (a hand-driven robot) draw from the robot's own seeded stream
+        self._own_draws = np.random.Generator(np.random.PCG64(np.random.SeedSequence([motion.seed])))
         self._replies: OrderedDict[tuple[str, int], Reply] = OrderedDict()
         self._owner: str | None = None  # the run whose reset or goto placed the robot last
         self._cached_bytes = 0
@@ -108,13 +115,19 @@ class CommandHandler:
                                      "send goto (or reset) first", stamp=self.clock())
             return Reply(error.to_json(), None)
         before = self.scene.state
-        valid, reason = self._apply(command)
+        valid, reason, outcome, target = self._apply(command)
+        if outcome is not None and self.scene.scenario.motion.duration_s > 0:
+            self.sleep(self.scene.scenario.motion.duration_s)  # the move takes time, failed or not
         meta = ReplyMeta(
-            run=command.run, seq=command.seq, state=self.scene.state, valid=valid, reason=reason, stamp=self.clock()
+            run=command.run, seq=command.seq, state=self.scene.state, valid=valid, reason=reason, stamp=self.clock(),
+            motion=outcome, target=target,
         )
         try:
             with RENDER_LOCK:
                 image = self.scene.render()
+            if self.scene.scenario.learning.centring:  # the centring feature's cue, measured where S_obj's is
+                centre = centre_distance(image, self.scene.scenario.segmentation)
+                meta = meta.model_copy(update={"centre_distance": centre})
             reply = Reply(meta.to_json(), encode_png(image))
         except Exception:
             self.scene.set_state(before)  # no reply, no move: a retransmission must find the robot unmoved
@@ -153,15 +166,25 @@ class CommandHandler:
             raise CommandRefused(f"state {command.state} is outside 0..{self.lattice.n_states - 1}", run, seq)
         return command
 
-    def _apply(self, command: Command) -> tuple[bool, Reason | None]:
-        """Move the robot if the command allows it; (valid, reason it was refused)."""
+    def _apply(self, command: Command) -> tuple[bool, Reason | None, MoveOutcome | None, int | None]:
+        """Move the robot if the command allows it; (valid, reason it was refused, motion outcome, target)."""
         if command.op == "step":
-            return self.scene.step(command.action)
-        # reset and goto teleport: only a virtually forbidden state is refused
+            return self.scene.move(command.action, self._uniforms(command))
+        # reset and goto teleport: only a virtually forbidden state is refused; no motion model
         if self.scene.forbidden(command.state):
-            return False, "virtual"
+            return False, "virtual", None, None
         self.scene.set_state(command.state)
-        return True, None
+        return True, None, None, None
+
+    def _uniforms(self, command: Command) -> tuple[float, float] | None:
+        """The step's two motion draws: from its key when it carries one, else from the robot's own stream."""
+        motion = self.scene.scenario.motion
+        if not motion.uncertain:
+            return None
+        if command.draw is not None:
+            return motion_uniforms(motion.seed, command.draw)
+        u_outcome, u_landing = self._own_draws.random(2)
+        return float(u_outcome), float(u_landing)
 
     def _remember(self, key: tuple[str, int], reply: Reply) -> None:
         self._replies[key] = reply

@@ -16,7 +16,8 @@ import numpy as np
 import sapien
 
 from tendril.core.lattice import OFF_LATTICE
-from tendril.core.scenario import Obstacle, Scenario
+from tendril.core.motion import Outcome, allowed_landings, resolve_move
+from tendril.core.scenario import Motion, Obstacle, Scenario
 
 from . import kinematics, world
 
@@ -101,6 +102,31 @@ class TendrilScene:
                 return False, verdict
             self.set_state(target)
         return True, None
+
+    def move(self, action: int, uniforms: tuple[float, float] | None) -> tuple[bool, str | None, Outcome | None, int | None]:
+        """``step`` under the scenario's motion model: (valid, why not, outcome, commanded target).
+
+        The outcome and target are None unless the motion model is on and the
+        action is an allowed move; ``uniforms`` (core/motion.py) decide it, and
+        without them (duration only) every allowed move is "reached".
+        """
+        here = self.state
+        valid, reason = self.step(action)
+        target = self.state
+        if not valid or target == here or self.scenario.motion == Motion():
+            return valid, reason, None, None
+        if uniforms is None or not self.scenario.motion.uncertain:
+            return True, None, "reached", target
+        reached, outcome = resolve_move(self.scenario.motion, uniforms, here, target, self.slip_landings(here, target))
+        if reached != target:
+            self.set_state(reached)
+        return True, None, outcome, target
+
+    def slip_landings(self, here: int, target: int) -> list[int]:
+        """Where a slip of the move from ``here`` to ``target`` may land: the target's neighbours
+        (core/motion.py) that the robot may move into from the target, obstacles checked."""
+        return allowed_landings(self.lattice, here, target,
+                                lambda _action, state: self.check_transition(target, state) is None)
 
     def forbidden(self, state: int) -> bool:
         """Whether a virtual obstacle forbids being in ``state`` (a forbidden state, or a region it enters)."""

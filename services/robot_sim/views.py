@@ -5,6 +5,9 @@ paper's view: +x on the viewer's left), with a directional light from the
 camera's side added for the picture only and removed after, so the scene's
 tip pictures are unaffected. Behind the robot are the room's far walls
 (docs/world.md): bright above the horizon, dark below.
+
+Also the tip views' centring cue: where in each picture the goal's pixels lie
+(``centre_distances``), for the centring feature's offline tables.
 """
 
 from __future__ import annotations
@@ -16,9 +19,12 @@ import numpy as np
 import sapien
 from matplotlib.figure import Figure
 
+from tendril.core.feature_table import FeatureTable
+from tendril.core.features import centre_distance
 from tendril.core.scenario import Scenario
 
 from .scene import TendrilScene
+from .snapshot import feature_table, state_images
 
 Q_LOOK_MINUS_Y = [np.cos(-np.pi / 4), 0.0, 0.0, np.sin(-np.pi / 4)]  # Rz(-90 deg): camera x -> -y, z stays up
 
@@ -59,6 +65,21 @@ def write_scene_view(scenario: Scenario, path: Path, states: Sequence[str] = ("S
     fig.suptitle(f"{scenario.name}: robot and goal sphere seen from +y (+x to the left)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+def centre_distances(scenario: Scenario, images: Sequence[np.ndarray]) -> list[float]:
+    """C of each tip picture: its goal pixels' centroid (the pixels S_obj counts, by the scenario's
+    segmentation) from the image centre, over the half-diagonal; 1 where no goal is seen."""
+    return [centre_distance(image, scenario.segmentation) for image in images]
+
+
+def rendered_feature_table(scenario: Scenario) -> FeatureTable:
+    """The scene's feature table as ``tendril snapshot`` makes it, with every state's C added: what the
+    robot service shows a learner with the centring feature, for the offline trainers."""
+    with TendrilScene(scenario) as scene:
+        images = state_images(scene)
+        table = feature_table(scene, images)
+    return table.model_copy(update={"C": centre_distances(scenario, images)})
 
 
 def _workspace_centre(scene: TendrilScene) -> np.ndarray:

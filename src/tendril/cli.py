@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from . import __version__
 from .errors import InputError
@@ -71,7 +72,8 @@ def main() -> None:
     try:
         app()
     except InputError as exc:
-        Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False)
+        # the message is text, not markup: "[baseline]" or a bracketed id must print as it is
+        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         sys.exit(exc.exit_code)
     except Interrupted as exc:  # the with-blocks have stopped every process this command started
         Console(stderr=True).print(f"interrupted ({signal.Signals(exc.signum).name}): stopped", highlight=False)

@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from . import __version__
-from tendril.core.features import FeatureMemory
+from tendril.core.features import NO_GOAL_CENTRE_DISTANCE, FeatureMemory
 from tendril.core.qac import policy_table
 from tendril.core.tables import merged_memory
 from tendril.core.scenario import Scenario
@@ -40,6 +40,8 @@ def _is_png(text: str) -> bool:
     except (ValueError, binascii.Error):
         return False
 Vec3 = tuple[float, float, float]
+# theta and w have one component per feature: the paper's three, or four with the centring feature dC
+Theta = tuple[float, float, float] | tuple[float, float, float, float]
 
 
 class Frozen(BaseModel):
@@ -75,11 +77,15 @@ class Memory(Frozen):
     I_avg: list[float | None]
     S_obj: list[float | None]
     blocked: list[tuple[int, int]] = Field(default_factory=list, description="[state, action], 0-based")
+    # Only with the centring feature; left out when absent, so a 3-feature policy's file stays as it was.
+    C: list[float | None] | None = Field(None, exclude_if=lambda c: c is None,
+                                         description="per state, the goal's distance from the image centre "
+                                                     "(null = never observed); present exactly with feature dC")
 
 
 class Execution(Frozen):
-    theta: Vec3
-    w: Vec3
+    theta: Theta
+    w: Theta
     start_state: int = Field(ge=0)
     final_state: int = Field(ge=0)
 
@@ -94,14 +100,15 @@ class ActionTable(Frozen):
 
 class PolicyFile(Frozen):
     format: Literal["tendril.policy/1"] = FORMAT
-    theta: Vec3 = Field(description="[dI_avg, dS_obj, B] coefficients (mean over executions)")
-    w: Vec3
+    theta: Theta = Field(description="[dI_avg, dS_obj, B] coefficients, then dC's with the centring feature "
+                                     "(scenario.learning.features; mean over executions)")
+    w: Theta
     scenario: Scenario
     lattice: dict
     memory: Memory
     table: ActionTable
     executions: list[Execution] = Field(min_length=1)
-    theta_history: list[Vec3] = Field(default_factory=list, max_length=MAX_THETA_HISTORY,
+    theta_history: list[Theta] = Field(default_factory=list, max_length=MAX_THETA_HISTORY,
                                       description="mean theta against iteration; at most MAX_THETA_HISTORY points, "
                                                   "spread evenly from the first iteration to the last")
     thumbnails: dict[str, str] = Field(default_factory=dict,
@@ -142,6 +149,7 @@ class PolicyFile(Frozen):
         bad = [b for b in self.memory.blocked if not (0 <= b[0] < n and 0 <= b[1] < a)]
         if bad:
             raise ValueError(f"memory.blocked entries {bad[:3]} are outside {n} states x {a} actions")
+        self._check_features(n)
         t = self.table
         if t.states != lat.state_names or t.actions != lat.action_names:
             raise ValueError("table.states and table.actions must be the lattice's names")
@@ -157,12 +165,36 @@ class PolicyFile(Frozen):
                 raise ValueError(f"thumbnail of {name} is not a base64 PNG of at most {MAX_THUMBNAIL_CHARS} characters")
         return self
 
+    def _check_features(self, n_states: int) -> None:
+        """theta, w and the memory hold what the scenario's learning.features name: 3 or 4 components."""
+        features = self.scenario.learning.features
+        vectors = [("theta", self.theta), ("w", self.w)] + [(f"executions[{k}].theta", e.theta)
+                                                             for k, e in enumerate(self.executions)]
+        vectors += [(f"executions[{k}].w", e.w) for k, e in enumerate(self.executions)]
+        vectors += [(f"theta_history[{k}]", row) for k, row in enumerate(self.theta_history)]
+        for name, vector in vectors:
+            if len(vector) != len(features):
+                raise ValueError(f"{name} has {len(vector)} components; scenario.learning.features names "
+                                 f"{len(features)} ({', '.join(features)})")
+        centring = self.scenario.learning.centring
+        if centring != (self.memory.C is not None):
+            raise ValueError("memory.C is there exactly when scenario.learning.features names 'dC'")
+        if self.memory.C is not None:
+            if len(self.memory.C) != n_states:
+                raise ValueError(f"memory.C needs {n_states} entries, one per state")
+            if any(v is not None and not 0.0 <= v <= 1.0 for v in self.memory.C):
+                raise ValueError("memory.C must lie in [0, 1]")
+
     def feature_memory(self) -> FeatureMemory:
         lat = self.scenario.lattice()
-        mem = FeatureMemory.empty(lat)
+        mem = FeatureMemory.empty(lat, centring=self.memory.C is not None)
+        if mem.centre is not None:  # a state first seen later is seen without the goal until it says otherwise
+            mem.centre[:] = NO_GOAL_CENTRE_DISTANCE
         for k, (i, s) in enumerate(zip(self.memory.I_avg, self.memory.S_obj)):
             if i is not None and s is not None:
                 mem.seen[k], mem.i_avg[k], mem.s_obj[k] = True, i, s
+                if mem.centre is not None and self.memory.C[k] is not None:
+                    mem.centre[k] = self.memory.C[k]
         for s, a in self.memory.blocked:
             mem.blocked[s, a] = True
         return mem
@@ -206,7 +238,8 @@ def build_policy_file(scenario: Scenario, thetas: np.ndarray, ws: np.ndarray, me
     lat = scenario.lattice()
     mem = merged_memory(memories)
     tables = policy_table(lat, mem, np.asarray(thetas))  # Table I's scene reading (core/tables.py)
-    rows = np.zeros((0, 3)) if theta_history is None else np.asarray(theta_history, dtype=float)
+    rows = (np.zeros((0, len(scenario.learning.features))) if theta_history is None
+            else np.asarray(theta_history, dtype=float))
     history = [tuple(map(float, row)) for row in rows[history_indices(len(rows))]]
     return PolicyFile(
         theta=tuple(map(float, np.mean(thetas, axis=0))),
@@ -217,6 +250,7 @@ def build_policy_file(scenario: Scenario, thetas: np.ndarray, ws: np.ndarray, me
             I_avg=[float(v) if s else None for v, s in zip(mem.i_avg, mem.seen)],
             S_obj=[float(v) if s else None for v, s in zip(mem.s_obj, mem.seen)],
             blocked=[(int(s), int(a)) for s, a in zip(*np.nonzero(mem.blocked))],
+            C=None if mem.centre is None else [float(v) if s else None for v, s in zip(mem.centre, mem.seen)],
         ),
         table=ActionTable(actions=lat.action_names, states=lat.state_names,
                           percent=np.round(tables.mean(axis=0).T * 100.0, 4).tolist()),

@@ -142,9 +142,11 @@ class RobotClient:
             session.declare_subscriber(self.keys.state, self._on_state),
         ]
 
-    def submit(self, op: Op, *, action: int | None = None, state: int | None = None) -> Future[StepReply]:
-        """Send a command with the next seq; the future gives its StepReply (or CommandFailed, NoReply)."""
-        command = Command(run=self.run, seq=next(self._seqs), op=op, action=action, state=state)
+    def submit(self, op: Op, *, action: int | None = None, state: int | None = None,
+               draw: int | None = None) -> Future[StepReply]:
+        """Send a command with the next seq; the future gives its StepReply (or CommandFailed, NoReply).
+        ``draw``: a step's key for a simulated robot's motion model (wire.Command)."""
+        command = Command(run=self.run, seq=next(self._seqs), op=op, action=action, state=state, draw=draw)
         with self._lock:
             self._pending[command.seq] = _Pending(command.to_json(), Future(), self.attempts)
             future = self._pending[command.seq].future

@@ -3,7 +3,8 @@
 Format (the one every tool reads and writes)::
 
     {"states": ["S1", ...], "I_avg": [...], "S_obj": [...],
-     "blocked": [[state_index, action_index], ...]}   # optional, 0-based
+     "blocked": [[state_index, action_index], ...],   # optional, 0-based
+     "C": [...]}   # optional: the goal's distance from the image centre (features.centre_distance)
 
 The environment is vectorised: it steps N executions at once and yields, per
 execution, the new state, whether the move was valid and the new state's
@@ -27,11 +28,15 @@ class FeatureTable(BaseModel):
     S_obj: list[float]
     blocked: list[tuple[int, int]] = Field(default_factory=list)
     source: str | None = Field(None, description="where the features came from (free text)")
+    # Left out of a dump when absent, so a table without it is written as it always was.
+    C: list[float] | None = Field(None, exclude_if=lambda c: c is None,
+                                  description="per state, the goal's distance from the image centre / half-diagonal "
+                                              "(1 where no goal is seen): needed for the centring feature dC")
 
     @model_validator(mode="after")
     def _consistent(self) -> FeatureTable:
         n = len(self.states)
-        for name in ("I_avg", "S_obj"):
+        for name in ("I_avg", "S_obj") + (() if self.C is None else ("C",)):
             values = getattr(self, name)
             if len(values) != n:
                 raise ValueError(f"{name} has {len(values)} values for {n} states")
@@ -64,6 +69,7 @@ class FeatureTableEnv:
         self.lattice = lattice
         self.i_avg = np.asarray(table.I_avg, dtype=np.float64)
         self.s_obj = np.asarray(table.S_obj, dtype=np.float64)
+        self.centre = None if table.C is None else np.asarray(table.C, dtype=np.float64)
         targets = lattice.neighbours.copy()
         self.reason = np.where(targets == OFF_LATTICE, "limit", "").astype(object)
         for s, a in table.blocked:
@@ -78,6 +84,13 @@ class FeatureTableEnv:
 
     def features(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.i_avg[states], self.s_obj[states]
+
+    def centre_distances(self, states: np.ndarray) -> np.ndarray:
+        """C of each state (the centring feature's cue); ValueError for a table that has none."""
+        if self.centre is None:
+            raise ValueError("this feature table has no C (the goal's centre distance), which learning.features "
+                             "'dC' needs: `tendril experiment centring --out DIR` writes the scene's table with C")
+        return self.centre[states]
 
     def step(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(next states, valid): an invalid move leaves the robot where it was."""

@@ -15,9 +15,16 @@ MAX_LOGIT = 700.0
 
 
 def linear(phi: np.ndarray, params: np.ndarray) -> np.ndarray:
-    """Phi(s, a)^T params over the last axis; params (..., 3) broadcasts over actions."""
+    """Phi(s, a)^T params over the last axis; params (..., 3) or (..., 4) broadcasts over actions.
+
+    Summed left to right, component by component: for three features exactly
+    the arithmetic it always had, and the same in every trainer.
+    """
     p = params[..., None, :]
-    return phi[..., 0] * p[..., 0] + phi[..., 1] * p[..., 1] + phi[..., 2] * p[..., 2]
+    total = phi[..., 0] * p[..., 0] + phi[..., 1] * p[..., 1] + phi[..., 2] * p[..., 2]
+    for k in range(3, phi.shape[-1]):
+        total = total + phi[..., k] * p[..., k]
+    return total
 
 
 def stay_weight(stay_mask: np.ndarray, s_obj_here: np.ndarray) -> np.ndarray:
@@ -48,7 +55,7 @@ def sample_action(probs: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def expected_features(phi: np.ndarray, probs: np.ndarray) -> np.ndarray:
-    """E[Phi(s, .)] under the policy, (..., 3)."""
+    """E[Phi(s, .)] under the policy, (..., n_features)."""
     return np.add.accumulate(probs[..., None] * phi, axis=-2)[..., -1, :]
 
 
@@ -62,7 +69,7 @@ def score_function(phi_sa: np.ndarray, phi: np.ndarray, probs: np.ndarray) -> np
 
 
 def critic_value(phi_sa: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Eq. 6: Q_w(s, a) = Phi(s, a)^T w for one chosen action, phi_sa (..., 3)."""
+    """Eq. 6: Q_w(s, a) = Phi(s, a)^T w for one chosen action, phi_sa (..., n_features)."""
     return linear(phi_sa[..., None, :], w)[..., 0]
 
 

@@ -4,7 +4,8 @@ The agent is driven one transition at a time, so the same object serves the
 offline loop below and the remote learner, which waits for images over a
 delayed link between two calls. It is model-free: all it is told of the world
 is, after each action, the new state, whether the move was valid and the new
-state's image features.
+state's image features (with ``learning.features`` naming "dC", its goal's
+distance from the image centre too, Sec. IV.A).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from .policy import (
     stay_weight,
     td_error,
 )
-from .rewards import reward
+from .rewards import centring_reward, reward
 from .scenario import Learning
 
 # How every long piece of work reports: progress(done, total), in iterations or steps.
@@ -70,25 +71,36 @@ class QAC:
 
     @classmethod
     def start(cls, lattice: Lattice, learning: Learning, rng: np.random.Generator, state: int,
-              i_avg: float, s_obj: float, theta0=None, convergence: Convergence | None = None) -> QAC:
-        """Lines 2 and 3: initialise s and theta, sample a ~ pi_theta(s, .)."""
-        memory = FeatureMemory.empty(lattice)
+              i_avg: float, s_obj: float, theta0=None, convergence: Convergence | None = None,
+              centre: float | None = None) -> QAC:
+        """Lines 2 and 3: initialise s and theta, sample a ~ pi_theta(s, .).
+
+        ``centre`` is C of the start state (features.centre_distance), needed
+        exactly when ``learning.features`` names "dC".
+        """
+        memory = FeatureMemory.empty(lattice, centring=learning.centring)
         agent = cls(lattice, learning, rng, state, memory, convergence=convergence)
         agent.theta = np.array(learning.theta0 if theta0 is None else theta0, dtype=np.float64)
+        if agent.theta.shape != (len(learning.features),):
+            raise ValueError(f"theta0 has {agent.theta.size} components; "
+                             f"learning.features names {len(learning.features)}")
         agent.w = np.array(learning.w0, dtype=np.float64)
-        agent._remember(state, i_avg, s_obj)
+        agent._remember(state, i_avg, s_obj, centre)
         agent.action = agent._sample(state)
         return agent
 
-    def observe(self, next_state: int, valid: bool, i_avg: float, s_obj: float) -> None:
-        """Lines 5 to 10 for the pending action, given what the robot reported."""
+    def observe(self, next_state: int, valid: bool, i_avg: float, s_obj: float, centre: float | None = None) -> None:
+        """Lines 5 to 10 for the pending action, given what the robot reported (``centre``: as in start)."""
         s, a, lat, hp = self.state, self.action, self.lattice, self.learning
         # Line 5: the transition and its reward (Eq. 1), learned from the observation.
         s_obj_before = self.memory.s_obj[s]
-        self._remember(next_state, i_avg, s_obj)
+        centre_before = None if self.memory.centre is None else self.memory.centre[s]
+        self._remember(next_state, i_avg, s_obj, centre)
         if not valid and lat.neighbours[s, a] >= 0:
             self.memory.blocked[s, a] = True
         r = reward(valid, next_state != s, s_obj_before, s_obj)
+        if centre_before is not None:  # Sec. IV.A: reward centring the goal
+            r = r + centring_reward(centre_before, self.memory.centre[next_state])
         # Line 6: a' ~ pi_theta(s', .), with theta before this iteration's update.
         probs_here, phi_here = self._policy(s)
         a_next = self._sample(next_state)
@@ -154,10 +166,15 @@ class QAC:
         probs, _ = self._policy(state)
         return int(sample_action(probs, self.rng.random()))
 
-    def _remember(self, state: int, i_avg: float, s_obj: float) -> None:
+    def _remember(self, state: int, i_avg: float, s_obj: float, centre: float | None) -> None:
+        if (centre is None) != (self.memory.centre is None):
+            raise ValueError("an observation carries the goal's centre distance exactly when learning.features "
+                             f"names 'dC' (features {list(self.learning.features)}, centre {centre})")
         self.memory.seen[state] = True
         self.memory.i_avg[state] = i_avg
         self.memory.s_obj[state] = s_obj
+        if centre is not None:
+            self.memory.centre[state] = centre
 
     def _track_convergence(self) -> None:
         conv = self.convergence
@@ -184,7 +201,7 @@ def policy_table(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray,
     """pi(a|s) for every state, (..., n_states, n_actions), for a memory of any batch shape.
 
     ``here`` is (I_avg, S_obj) of every state as the robot sees it on being
-    there, (n_states,) each: the policy in state s then uses s's own features
+    there, (n_states,) each, and C third when the memory has it: the policy in state s then uses s's own features
     even where the execution never visited s (docs/interpretation.md, "the
     table"), and the memory for its neighbours. Without it, an unvisited
     state's moves all count as no change.
@@ -196,14 +213,17 @@ def policy_table(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray,
         return np.broadcast_to(x[..., None, :] if x.ndim == len(batch) + 1 else x[..., None, :, :],
                                batch + (n,) + x.shape[len(batch):])
 
-    spread = FeatureMemory(per_state(memory.seen), per_state(memory.i_avg), per_state(memory.s_obj),
-                           per_state(memory.blocked))
+    spread = FeatureMemory(*(per_state(x) for x in memory.arrays()))
     s_obj_here = memory.s_obj
     if here is not None:
         diagonal = np.eye(n, dtype=bool)
-        i_here, s_here = (np.broadcast_to(np.asarray(v, np.float64), (n,)) for v in here)
+        own = [np.broadcast_to(np.asarray(v, np.float64), (n,)) for v in here]
+        if len(own) != 2 + (memory.centre is not None):
+            raise ValueError("here gives (I_avg, S_obj), and C too exactly when the memory holds C")
+        i_here, s_here = own[0], own[1]
+        centre = None if memory.centre is None else np.where(diagonal, own[2][:, None], spread.centre)
         spread = FeatureMemory(spread.seen | diagonal, np.where(diagonal, i_here[:, None], spread.i_avg),
-                               np.where(diagonal, s_here[:, None], spread.s_obj), spread.blocked)
+                               np.where(diagonal, s_here[:, None], spread.s_obj), spread.blocked, centre)
         s_obj_here = np.broadcast_to(s_here, batch + (n,))
     states = np.broadcast_to(np.arange(n), batch + (n,))
     phi = state_action_features(lattice, spread, states)
@@ -213,12 +233,16 @@ def policy_table(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray,
 def train_offline(lattice: Lattice, env, learning: Learning, seed: int, execution: int, start_state: int,
                   iterations: int | None = None) -> tuple[QAC, np.ndarray]:
     """One execution on an offline environment (FeatureTableEnv); returns the agent and theta history."""
+    def centre(states: np.ndarray) -> float | None:
+        return float(env.centre_distances(states)) if learning.centring else None
+
     i0, s0 = env.features(np.asarray(start_state))
-    agent = QAC.start(lattice, learning, execution_rng(seed, execution), start_state, float(i0), float(s0))
+    agent = QAC.start(lattice, learning, execution_rng(seed, execution), start_state, float(i0), float(s0),
+                      centre=centre(np.asarray(start_state)))
     history = [agent.theta.copy()]
     for _ in range(learning.iterations if iterations is None else iterations):
         next_state, valid = env.step(np.asarray(agent.state), np.asarray(agent.action))
         i_avg, s_obj = env.features(next_state)
-        agent.observe(int(next_state), bool(valid), float(i_avg), float(s_obj))
+        agent.observe(int(next_state), bool(valid), float(i_avg), float(s_obj), centre(next_state))
         history.append(agent.theta.copy())
     return agent, np.array(history)

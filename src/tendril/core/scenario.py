@@ -17,6 +17,9 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from .lattice import MAX_DOF_VALUES, Dof, Lattice, check_lattice_size
 
 Vec3 = tuple[float, float, float]
+Vec4 = tuple[float, float, float, float]
+PAPER_FEATURES = ("dI_avg", "dS_obj", "B")  # Eq. 8
+CENTRING_FEATURE = "dC"  # the goal's change of distance from the image centre (Sec. IV.A's future work)
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 
 
@@ -177,8 +180,63 @@ class Learning(Strict):
     beta: float = Field(0.3, gt=0.0, le=10.0, description="critic learning rate (line 9)")
     gamma: float = Field(0.95, ge=0.0, le=1.0, description="discount factor (line 7)")
     iterations: int = Field(1500, ge=1, le=10_000_000)
-    theta0: Vec3 = (0.0, 0.0, 0.0)
-    w0: Vec3 = (0.0, 0.0, 0.0)
+    theta0: Vec3 | Vec4 = Field((0.0, 0.0, 0.0), description="one coefficient per feature (default zeros)")
+    w0: Vec3 | Vec4 = Field((0.0, 0.0, 0.0), description="one weight per feature (default zeros)")
+    # Left out of a dump when it is the paper's, so a 3-feature scenario serialises as it always did.
+    features: tuple[str, ...] = Field(PAPER_FEATURES, exclude_if=lambda f: f == PAPER_FEATURES,
+                                      description='Phi(s, a): the paper\'s ["dI_avg", "dS_obj", "B"], '
+                                                  'optionally followed by "dC" (centring, Sec. IV.A)')
+
+    @model_validator(mode="before")
+    @classmethod
+    def _zeros_per_feature(cls, data: object) -> object:
+        # theta0 and w0 default to zeros of the features' length, not always three
+        if isinstance(data, dict) and isinstance(data.get("features"), (list, tuple)):
+            zeros = (0.0,) * len(data["features"])
+            data = {"theta0": zeros, "w0": zeros, **data}
+        return data
+
+    @field_validator("features")
+    @classmethod
+    def _known_features(cls, features: tuple[str, ...]) -> tuple[str, ...]:
+        if features not in (PAPER_FEATURES, PAPER_FEATURES + (CENTRING_FEATURE,)):
+            raise ValueError(f"learning.features must be {list(PAPER_FEATURES)} (the paper's, in that order), "
+                             f"optionally followed by {CENTRING_FEATURE!r}; got {list(features)}")
+        return features
+
+    @model_validator(mode="after")
+    def _one_coefficient_per_feature(self) -> Learning:
+        for name in ("theta0", "w0"):
+            if len(getattr(self, name)) != len(self.features):
+                raise ValueError(f"learning.{name} has {len(getattr(self, name))} components; learning.features "
+                                 f"names {len(self.features)}")
+        return self
+
+    @property
+    def centring(self) -> bool:
+        """Whether Phi(s, a) carries the centring feature dC (Sec. IV.A)."""
+        return CENTRING_FEATURE in self.features
+
+
+class Motion(Strict):
+    """Uncertain transitions (Sec. IV, core/motion.py): all off by default, as the paper assumes."""
+
+    fail_probability: float = Field(0.0, ge=0.0, le=1.0, description="an allowed move misses: the robot stays put")
+    slip_probability: float = Field(0.0, ge=0.0, le=1.0,
+                                    description="an allowed move lands on a lattice neighbour of its target")
+    duration_s: float = Field(0.0, ge=0.0, le=60.0, description="the simulated robot takes this long for a move")
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="with the learner's step keys, fixes every outcome")
+
+    @model_validator(mode="after")
+    def _one_outcome(self) -> Motion:
+        if self.fail_probability + self.slip_probability > 1.0:
+            raise ValueError("motion.fail_probability + motion.slip_probability must not exceed 1")
+        return self
+
+    @property
+    def uncertain(self) -> bool:
+        """Whether a move may end elsewhere than its target."""
+        return self.fail_probability > 0.0 or self.slip_probability > 0.0
 
 
 class Scenario(Strict):
@@ -192,6 +250,9 @@ class Scenario(Strict):
     obstacles: list[Obstacle] = Field(default_factory=list)
     virtual_obstacles: VirtualObstacles = VirtualObstacles()
     learning: Learning = Learning()
+    # Left out of a dump when off, so a scenario without it serialises as it always did.
+    motion: Motion = Field(Motion(), exclude_if=lambda m: m == Motion(),
+                           description="uncertain transitions and move durations (off: the paper's guarantee)")
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:

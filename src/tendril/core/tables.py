@@ -23,7 +23,7 @@ from .qac import policy_table
 
 def stack_memories(memories: list[FeatureMemory]) -> FeatureMemory:
     """One memory per execution as one memory with a leading batch axis."""
-    return FeatureMemory(*(np.stack([getattr(m, k) for m in memories]) for k in ("seen", "i_avg", "s_obj", "blocked")))
+    return FeatureMemory(*(np.stack(arrays) for arrays in zip(*(m.arrays() for m in memories), strict=True)))
 
 
 def merged_memory(memories: list[FeatureMemory] | FeatureMemory) -> FeatureMemory:
@@ -41,7 +41,8 @@ def merged_memory(memories: list[FeatureMemory] | FeatureMemory) -> FeatureMemor
         return values.reshape(seen.shape)[first, columns].copy()
 
     blocked = batch.blocked.reshape(-1, *batch.blocked.shape[-2:]).any(axis=0)
-    return FeatureMemory(seen.any(axis=0), pick(batch.i_avg), pick(batch.s_obj), blocked)
+    centre = None if batch.centre is None else pick(batch.centre)
+    return FeatureMemory(seen.any(axis=0), pick(batch.i_avg), pick(batch.s_obj), blocked, centre)
 
 
 def scene_tables(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray) -> np.ndarray:
@@ -52,4 +53,5 @@ def scene_tables(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray) -> 
 def memory_tables(lattice: Lattice, memory: FeatureMemory, theta: np.ndarray) -> np.ndarray:
     """Each execution's final policy on its own memory, with each state's own features as seen there."""
     merged = merged_memory(memory)
-    return policy_table(lattice, memory, theta, here=(merged.i_avg, merged.s_obj))
+    here = (merged.i_avg, merged.s_obj) + (() if merged.centre is None else (merged.centre,))
+    return policy_table(lattice, memory, theta, here=here)

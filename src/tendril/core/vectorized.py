@@ -2,7 +2,8 @@
 
 Each execution keeps its own random stream (``execution_rng``), memory, theta
 and w, and goes through exactly the arithmetic of the one-execution loop in
-qac.py, so per seed it ends with the same theta and w, bit for bit.
+qac.py, so per seed it ends with the same theta and w, bit for bit, with the
+paper's three features or with the centring feature dC as a fourth.
 """
 
 from __future__ import annotations
@@ -25,15 +26,15 @@ from .policy import (
     td_error,
 )
 from .qac import Progress, execution_rng, policy_table
-from .rewards import reward
+from .rewards import centring_reward, reward
 from .scenario import Learning
 
 
 @dataclass
 class VectorResult:
-    theta: np.ndarray  # (N, 3) final
-    w: np.ndarray  # (N, 3) final
-    theta_history: np.ndarray  # (T + 1, N, 3)
+    theta: np.ndarray  # (N, F) final, F = len(learning.features): 3, or 4 with dC
+    w: np.ndarray  # (N, F) final
+    theta_history: np.ndarray  # (T + 1, N, F)
     memory: FeatureMemory  # batch (N,)
     states: np.ndarray  # (N,) final state
     converged_at: np.ndarray  # (N,) iteration of convergence, -1 if never (or no exit condition)
@@ -56,7 +57,8 @@ def train_vectorized(
     theta0: np.ndarray | None = None,
     progress: Progress | None = None,
 ) -> VectorResult:
-    """Run N executions of Algorithm 1 on ``env`` (anything with ``step`` and ``features``)."""
+    """Run N executions of Algorithm 1 on ``env`` (anything with ``step`` and ``features``, and
+    ``centre_distances`` when ``learning.features`` names "dC")."""
     s = np.asarray(start_states, dtype=np.int64)
     n = len(s)
     executions = list(range(n)) if executions is None else list(executions)
@@ -64,21 +66,21 @@ def train_vectorized(
     # One uniform number per action drawn: line 3 once, then line 6 each iteration.
     u = np.stack([execution_rng(seed, e).random(steps + 1) for e in executions])
     rows = np.arange(n)
-    memory = FeatureMemory.empty(lattice, (n,))
+    memory = FeatureMemory.empty(lattice, (n,), centring=learning.centring)
     stay, hp = lattice.stay_actions, learning
+    k = memory.n_features
 
     # Phi(s, .) of every state, per execution. It changes only when memory
     # does (a first visit, a changed image, a blocked move), so it is
     # recomputed then, for the executions concerned, instead of every step.
     all_states = np.arange(lattice.n_states)
-    phi_all = np.zeros((n, lattice.n_states, lattice.n_actions, 3))
+    phi_all = np.zeros((n, lattice.n_states, lattice.n_actions, k))
     factor_all = np.ones((n, lattice.n_states, lattice.n_actions))
 
     def refresh(which: np.ndarray) -> None:
         if which.any():
-            sub = FeatureMemory(*(x[which] for x in (memory.seen, memory.i_avg, memory.s_obj, memory.blocked)))
-            spread = FeatureMemory(*(np.repeat(x[:, None], lattice.n_states, axis=1) for x in
-                                     (sub.seen, sub.i_avg, sub.s_obj, sub.blocked)))
+            sub = FeatureMemory(*(x[which] for x in memory.arrays()))
+            spread = FeatureMemory(*(np.repeat(x[:, None], lattice.n_states, axis=1) for x in sub.arrays()))
             states = np.broadcast_to(all_states, (len(sub.seen), lattice.n_states))
             phi_all[which] = state_action_features(lattice, spread, states)
             factor_all[which] = stay_weight(stay, sub.s_obj)
@@ -90,17 +92,24 @@ def train_vectorized(
         memory.seen[rows, states] = True
         memory.i_avg[rows, states] = i_avg
         memory.s_obj[rows, states] = s_obj
+        if memory.centre is not None:
+            centre = env.centre_distances(states)
+            changed |= memory.centre[rows, states] != centre
+            memory.centre[rows, states] = centre
         return changed
 
     def policy(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         phi = phi_all[rows, states]
         return softmax_policy(phi, theta, factor_all[rows, states]), phi
 
-    theta = np.broadcast_to(np.asarray(hp.theta0 if theta0 is None else theta0, np.float64), (n, 3)).copy()
-    w = np.broadcast_to(np.asarray(hp.w0, np.float64), (n, 3)).copy()
+    start_theta = np.asarray(hp.theta0 if theta0 is None else theta0, np.float64)
+    if start_theta.shape[-1:] != (k,):
+        raise ValueError(f"theta0 has {start_theta.shape[-1:]} components; learning.features names {k}")
+    theta = np.broadcast_to(start_theta, (n, k)).copy()
+    w = np.broadcast_to(np.asarray(hp.w0, np.float64), (n, k)).copy()
     refresh(remember(s))
     a = sample_action(policy(s)[0], u[:, 0])
-    history = np.empty((steps + 1, n, 3))
+    history = np.empty((steps + 1, n, k))
     history[0] = theta
     active = np.ones(n, bool)
     converged_at = np.full(n, -1)
@@ -110,6 +119,7 @@ def train_vectorized(
     for t in range(1, steps + 1):
         s_next, valid = env.step(s, a)
         s_obj_before = memory.s_obj[rows, s]
+        centre_before = None if memory.centre is None else memory.centre[rows, s]
         changed = remember(s_next)
         if not valid.all():  # a move the lattice allows but the robot refused: remember it
             hit = ~valid & (lattice.neighbours[s, a] >= 0) & ~memory.blocked[rows, s, a]
@@ -117,6 +127,8 @@ def train_vectorized(
             changed |= hit
         refresh(changed)
         r = reward(valid, s_next != s, s_obj_before, memory.s_obj[rows, s_next])
+        if centre_before is not None:  # Sec. IV.A: reward centring the goal
+            r = r + centring_reward(centre_before, memory.centre[rows, s_next])
         probs_here, phi_here = policy(s)
         probs_next, phi_next = policy(s_next)
         a_next = sample_action(probs_next, u[:, t])

@@ -15,7 +15,10 @@ from tendril.errors import InputError
 from tendril.files import check_writable_dir, load_feature_table, load_scenario, write_json
 from tendril.options import ZenohConfig
 
+from .baseline import baseline
 from .calibrate import calibrate
+from .centring import centring
+from .uncertain import uncertain
 
 
 def planar(
@@ -314,7 +317,10 @@ def register(app: typer.Typer) -> None:
     experiment_app.command("reuse")(reuse)
     experiment_app.command("obstacles")(obstacles)
     experiment_app.command("planar")(planar)
+    experiment_app.command("baseline")(baseline)
     experiment_app.command("calibrate")(calibrate)
+    experiment_app.command("centring")(centring)
     experiment_app.command("spatial")(spatial)
     experiment_app.command("sweep-alpha")(sweep_command("alpha"))
     experiment_app.command("sweep-beta")(sweep_command("beta"))
+    experiment_app.command("uncertain")(uncertain)
