@@ -27,6 +27,7 @@ from .storage import Registry
 log = logging.getLogger("tendril.api")
 NO_LIVE_LEARNER = "no live learner"
 SERVING_TTL_S = 1.0
+SILENT_BACKOFF_S = 30.0  # a learner that did not answer a job is not sent another for this long
 
 
 class Refused(RuntimeError):
@@ -41,6 +42,19 @@ class Assigner:
     def __init__(self, registry: Registry, session, fleet: LiveLearners, job_timeout_s: float):
         self.registry, self.session, self.fleet, self.job_timeout_s = registry, session, fleet, job_timeout_s
         self._serving_cache: dict[str, tuple[float, list[str]]] = {}
+        self._silent_until: dict[str, float] = {}  # learner -> until when it is passed over (monotonic)
+
+    def silent(self, learner: str) -> None:
+        """The learner did not answer a job: pass it over for SILENT_BACKOFF_S (each try blocks job_timeout_s)."""
+        now = time.monotonic()
+        self._silent_until = {k: t for k, t in self._silent_until.items() if t > now}  # bounded by the live ones
+        if len(self._silent_until) < 4096:
+            self._silent_until[learner] = now + SILENT_BACKOFF_S
+
+    def answering(self, learners: set[str]) -> set[str]:
+        """Of ``learners``, those not passed over after leaving a job unanswered."""
+        now = time.monotonic()
+        return {learner for learner in learners if self._silent_until.get(learner, 0.0) <= now}
 
     def lease(self, run_id: str, request: RunSpec) -> tuple[list[str], str | None]:
         """The robots the run now holds, or ([], why it cannot have them). Named robots are taken all or none;
@@ -124,22 +138,36 @@ class Assigner:
         """Hand every active run of a learner that is gone to a live one, from its checkpoint; with none
         alive, the run goes back to the queue (its robots stay leased) until one comes."""
         for run in self.registry.runs.active_of(dead):
-            live = self.fleet.alive() - {dead}
-            if not live and run.status == "interrupted":
-                continue  # it stopped cleanly and resumes when its learner starts again, or another comes
-            if not live:
-                if requeue(self.registry, run.id, dead, NO_LIVE_LEARNER):
-                    log.warning("run %s waits: its learner %s is gone and no other is alive", run.id, dead)
-                continue
-            taker = self.least_loaded(live)
-            if not self.registry.runs.reassign(run.id, dead, taker):
-                continue  # another gateway has moved it, or it ended meanwhile
-            log.warning("learner %s is gone: run %s goes to learner %s", dead, run.id, taker)
-            robots = self.registry.leases.held_by(run.id) or list(run.request.robots)
             try:
-                self.send(self.job(run.request, run.id, robots, taker), taker)
-            except RuntimeError as exc:
-                requeue(self.registry, run.id, taker, f"learner {taker} did not take it over: {exc}")
+                self._fail_over_run(run, dead)
+            except Exception as exc:  # one run's trouble must not keep the others where they are
+                log.error("run %s of gone learner %s could not be moved: %s", run.id, dead, exc)
+                try:  # back to the queue, if still the dead one's: placing it says what is wrong, or starts it
+                    requeue(self.registry, run.id, dead, f"learner {dead} is gone; moving the run failed: {exc}")
+                except Exception as again:
+                    log.error("run %s stays with gone learner %s for now: %s", run.id, dead, again)
+
+    def _fail_over_run(self, run, dead: str) -> None:
+        """One run of ``dead`` to the least loaded answering learner, or back to the queue."""
+        live = self.answering(self.fleet.alive() - {dead})
+        if not live and run.status == "interrupted":
+            return  # it stopped cleanly and resumes when its learner starts again, or another comes
+        if not live:
+            if requeue(self.registry, run.id, dead, NO_LIVE_LEARNER):
+                log.warning("run %s waits: its learner %s is gone and no other is alive", run.id, dead)
+            return
+        taker = self.least_loaded(live)
+        robots = self.registry.leases.held_by(run.id) or list(run.request.robots)
+        job = self.job(run.request, run.id, robots, taker)  # before the move: it may raise
+        if not self.registry.runs.reassign(run.id, dead, taker):
+            return  # another gateway has moved it, or it ended meanwhile
+        log.warning("learner %s is gone: run %s goes to learner %s", dead, run.id, taker)
+        try:
+            self.send(job, taker)
+        except Exception as exc:  # whatever it was, the run must not stay with a learner that lacks it
+            if isinstance(exc, NoAnswer):
+                self.silent(taker)
+            requeue(self.registry, run.id, taker, f"learner {taker} did not take it over: {exc}")
 
 
 def requeue(registry: Registry, run_id: str, old: str | None, reason: str) -> bool:

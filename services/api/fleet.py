@@ -38,9 +38,10 @@ class LiveLearners:
 
     def refresh(self, timeout_s: float = FIRST_LOOK_S) -> None:
         """Ask the router for every token now (the subscriber may still be catching up)."""
+        asked = time.monotonic()  # a token that went after this was asked for is not brought back by the answer
         for reply in self._session.liveliness().get(ALL_LEARNER_TOKENS, timeout=timeout_s):
             if reply.ok is not None:
-                self._update(str(reply.ok.key_expr), True)
+                self._update(str(reply.ok.key_expr), True, asked)
 
     def alive(self) -> set[str]:
         with self._lock:
@@ -48,10 +49,22 @@ class LiveLearners:
 
     def gone_for(self, learner: str) -> float | None:
         """Seconds since the learner's token went, or None if it is alive or this gateway never saw it alive
-        (a learner without a token, of an earlier version, is never failed over: the stale sweep sees to it)."""
+        (nor ``presume_gone`` it: the scheduler does for a tokenless learner with a stale run)."""
         with self._lock:
             gone = self._gone_at.get(learner)
         return None if gone is None else time.monotonic() - gone
+
+    def presume_gone(self, learner: str) -> None:
+        """Count a learner this gateway never saw alive, and that holds no token, as gone from now: one that
+        died before this gateway started, or while none watched. Its token, if it comes, undoes it."""
+        with self._lock:
+            if learner in self._alive or learner in self._gone_at:
+                return
+            if len(self._ever) >= MAX_LEARNERS and learner not in self._ever:
+                return  # bounded as the tokens are
+            self._ever[learner] = None
+            self._gone_at[learner] = time.monotonic()
+        log.info("learner %s holds no token and has a stale run: taken as gone", learner)
 
     def close(self) -> None:
         self._subscriber.undeclare()
@@ -59,13 +72,16 @@ class LiveLearners:
     def _on_token(self, sample) -> None:
         self._update(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-    def _update(self, key: str, alive: bool) -> None:
+    def _update(self, key: str, alive: bool, asked: float | None = None) -> None:
+        """``asked``: when the query that brought this came; a token that went after that stays gone."""
         learner = learner_of_token(key)
         if learner is None:
             return
         with self._lock:
             if alive == (learner in self._alive):
                 return
+            if alive and asked is not None and self._gone_at.get(learner, float("-inf")) >= asked:
+                return  # its DELETE came after the query began: the answer is older than the news
             if alive:
                 if len(self._ever) >= MAX_LEARNERS and learner not in self._ever:
                     log.warning("ignoring learner %s: %d learners are known already", learner, MAX_LEARNERS)

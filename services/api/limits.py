@@ -39,8 +39,8 @@ class RequestGate:
     1. a write without the right token gets 401, 403 or 503 from its headers alone, so nobody
        without the token can make the gateway receive, buffer or parse a byte;
     2. a Content-Length that is not a number gets 400, one over api_max_body_bytes 413;
-    3. an upload (a method and path of ``uploads``) beyond api_max_uploads in flight gets 503 with
-       Retry-After: no queue, since a queue of bodies is unbounded memory;
+    3. an upload (a method and path of ``uploads``, or a learner's checkpoint PUT) beyond api_max_uploads
+       in flight gets 503 with Retry-After: no queue, since a queue of bodies is unbounded memory;
     4. the body is read in full within api_body_timeout_s (else 408) and up to api_max_body_bytes
        (else 413), then handed on, so a handler never sees half a body nor a limit error.
     """
@@ -54,9 +54,10 @@ class RequestGate:
             await self.app(scope, receive, send)
             return
         path = scope["path"].removeprefix(scope.get("root_path", ""))
-        upload = (scope["method"], path) in self.uploads
+        # a learner's checkpoint PUT is a body of up to MAX_CHECKPOINT_BYTES too: it takes an upload slot
+        upload = (scope["method"], path) in self.uploads or learner_write(scope["method"], path)
         try:
-            self._check_headers(scope, upload or learner_write(scope["method"], path))
+            self._check_headers(scope, upload)
             if upload and self.uploading >= self.settings.api_max_uploads:
                 raise Refused(503, f"{self.uploading} uploads are being handled, the most this gateway takes at once "
                                    "(TENDRIL_API_MAX_UPLOADS): try again shortly",

@@ -10,16 +10,17 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 
-from .assignment import NO_LIVE_LEARNER, Assigner, NoAnswer, Refused, requeue
+from .assignment import NO_LIVE_LEARNER, Assigner, NoAnswer, requeue
 from .schemas import RunSpec
-from .storage import Registry
+from .storage import NotFound, Registry
 
 log = logging.getLogger("tendril.api")
 SCHEDULE_EVERY_S = 1.0
-MAX_QUEUED_SCAN = 1000  # queued runs looked at per pass (the oldest of the newest 1000)
-MAX_PLACED_PER_PASS = 100
+MAX_PLACED_PER_PASS = 100  # unassigned queued runs tried per pass, oldest first
+PASS_BUDGET_S = 10.0  # a pass stops trying runs after this long: POST /runs waits on the same lock
 # A learner's last statuses (interrupted, on a clean stop) travel beside its token's end: its runs are
 # moved only once they have had this long to land, so that the move sees how the learner left them.
 DEPARTURE_GRACE_S = 1.0
@@ -53,28 +54,44 @@ class Scheduler:
             if not self.fleet.alive():
                 self.fleet.refresh(0.5)  # the tokens of learners up before this gateway may still be on their way
             if self.fleet.alive():
-                self.place(run_id, request)
+                try:
+                    self.place(run_id, request)
+                except NoAnswer as exc:  # requeued already (place): it waits, and the scheduler tries again
+                    log.warning("run %s waits: %s", run_id, exc)
                 return
             robots = self._lease_or_wait(run_id, request)
             if robots:
                 shared_key(run_id, request, robots)
                 self.registry.runs.set_queued_reason(run_id, None)
 
-    def place(self, run_id: str, request: RunSpec) -> None:
-        """(``lock`` held) Start a queued run if it can start, else record why it waits. Refused or NoAnswer
-        from its learner, and RuntimeError when a robot does not take its link profile, are raised."""
-        live = self.fleet.alive()
+    def place(self, run_id: str, request: RunSpec) -> str | None:
+        """(``lock`` held) Start a queued run if it can start, else record why it waits; the learner it was
+        assigned to, or None. Whatever fails once the run is assigned puts it back in the queue, if that
+        learner still has it (a compare-and-set: another gateway may have moved it), and is raised only
+        then: Refused, NoAnswer, RuntimeError when a robot does not take its link profile, or any other."""
+        alive = self.fleet.alive()
+        live = self.assigner.answering(alive)
         if not live:
-            self.registry.runs.set_queued_reason(run_id, NO_LIVE_LEARNER)
-            return
+            self.registry.runs.set_queued_reason(run_id, NO_LIVE_LEARNER if not alive else
+                                                 f"no live learner answers jobs now ({', '.join(sorted(alive))[:200]})")
+            return None
         robots = self._lease_or_wait(run_id, request)
         if not robots:
-            return
+            return None
         learner = self.assigner.least_loaded(live)
+        job = self.assigner.job(request, run_id, robots, learner)  # before the assignment: it may raise
         if not self.registry.runs.assign_learner(run_id, learner):
-            return  # another gateway placed it first, or it ended
-        self.registry.runs.set_queued_reason(run_id, None)
-        self.assigner.send(self.assigner.job(request, run_id, robots, learner), learner)
+            return None  # another gateway placed it first, or it ended
+        try:
+            self.registry.runs.set_queued_reason(run_id, None)
+            self.assigner.send(job, learner)
+        except Exception as exc:
+            if isinstance(exc, NoAnswer):
+                self.assigner.silent(learner)
+            if requeue(self.registry, run_id, learner, f"learner {learner} did not take it: {exc}"):
+                raise
+            log.warning("run %s: learner %s did not take it (%s), but it has moved on meanwhile", run_id, learner, exc)
+        return learner
 
     def close(self) -> None:
         self._closed.set()
@@ -111,20 +128,37 @@ class Scheduler:
                 log.error("could not place runs: %s", exc)
 
     def _fail_over(self) -> None:
-        """Move the runs of learners this gateway saw alive and whose token has gone (for another gateway's
-        runs too); a learner that never held a token is left to the stale sweep."""
+        """Move the runs of learners whose token has gone (for another gateway's runs too). A learner this
+        gateway never saw alive, that holds no token and has a stale run (it died while no gateway watched,
+        or before this one started), is taken as gone from now on."""
         for learner in sorted(self.registry.runs.active_by_learner()):
             gone_for = self.fleet.gone_for(learner)  # None: alive, or never seen
+            if gone_for is None and learner not in self.fleet.alive() and self.registry.runs.has_stale(learner):
+                self.fleet.presume_gone(learner)
+                gone_for = self.fleet.gone_for(learner)
             if gone_for is not None and gone_for >= DEPARTURE_GRACE_S:
                 self.assigner.fail_over(learner)
 
     def _place_queued(self) -> None:
-        queued = [run for run in reversed(self.registry.runs.list("queued", None, MAX_QUEUED_SCAN, 0))
-                  if run.learner is None][:MAX_PLACED_PER_PASS]
-        for run in queued:
+        deadline = time.monotonic() + PASS_BUDGET_S
+        for run in self.registry.runs.queued_unassigned(MAX_PLACED_PER_PASS):
+            if time.monotonic() >= deadline:
+                log.info("placing runs took over %g s: the rest wait for the next pass", PASS_BUDGET_S)
+                return
             try:
                 self.place(run.id, run.request)
-            except NoAnswer as exc:  # the learner may be on its way out: its token will tell
-                requeue(self.registry, run.id, self.registry.runs.get(run.id).learner, str(exc))
-            except (Refused, RuntimeError) as exc:
-                self.registry.runs.finish(run.id, None, f"the run was not handed to a learner: {exc}")
+            except NoAnswer as exc:  # requeued by place: the learner may be on its way out, its token will tell
+                log.warning("run %s waits: %s", run.id, exc)
+            except (RuntimeError, ValueError, NotFound) as exc:  # refused, a link profile not taken, a bad job
+                self._fail(run.id, exc)
+            except Exception as exc:  # a busy database, a lost router: requeued by place, tried again next pass
+                log.error("run %s could not be placed now: %s", run.id, exc)
+
+    def _fail(self, run_id: str, exc: Exception) -> None:
+        """The run cannot start: it fails with why, unless another gateway has taken it meanwhile."""
+        log.warning("run %s was not handed to a learner: %s", run_id, exc)
+        try:
+            if self.registry.runs.requeue(run_id, None, str(exc)):  # still unassigned (place requeued it)
+                self.registry.runs.finish(run_id, None, f"the run was not handed to a learner: {exc}")
+        except Exception as again:  # the next runs are tried all the same
+            log.error("run %s: could not record that it failed: %s", run_id, again)

@@ -35,7 +35,7 @@ class ApiSettings(BaseSettings):
     api_port: int = Field(8000, ge=1, le=65535)
     api_run_stale_s: float = Field(60.0, gt=0, le=86400, description="a running run its learner says nothing "
                                                                      "of for this long is marked stale")
-    api_max_body_bytes: int = Field(8 * MIB, ge=1024, le=1024 * MIB)
+    api_max_body_bytes: int = Field(16 * MIB, ge=1024, le=1024 * MIB)  # a checkpoint's MAX_CHECKPOINT_BYTES fits
     api_body_timeout_s: float = Field(30.0, gt=0, le=3600,
                                       description="longest time to receive a request body; a slower client gets 408")
     api_max_uploads: int = Field(4, ge=1, le=256,

@@ -31,6 +31,7 @@ import threading
 import time
 from pathlib import Path
 
+from tendril.errors import InputError
 from tendril.wire import (
     LEARNER_JOBS_KEY,
     RunStatus,
@@ -55,28 +56,37 @@ STALE_AFTER_S = 60.0  # silence after which a running run is marked stale (TENDR
 # Statuses can overtake the acknowledgement they follow; until it is handled, the
 # latest status of at most this many learners is held per run (the real one is among them).
 MAX_HELD_LEARNERS = 8
+# A final status the registry could not take is tried again at each stale sweep;
+MAX_RETRIED_ENDS = 1000  # and at most this many of them are kept (the learner repeats its own too),
+END_TRIES = 60  # each this many times at most: a status the registry can never take is dropped, logged
 
 
 class ZenohDispatcher:
     def __init__(self, registry: Registry, endpoint: str | None, job_timeout_s: float = 5.0,
                  config_file: Path | None = None, stale_after_s: float = STALE_AFTER_S):
         self.registry, self.job_timeout_s, self.stale_after_s = registry, job_timeout_s, stale_after_s
-        self.session = open_session("client", connect=[endpoint] if endpoint else [], connect_timeout_s=10.0,
-                                    config_file=config_file)
         self._lock = threading.Lock()  # statuses and acknowledgements are handled one at a time
         self._last_report: dict[str, float] = {}
         self._held: dict[str, dict[str, RunStatus]] = {}  # run -> learner -> its latest status, while submitting
         self._warned: dict[str, None] = {}  # what was logged already, oldest first
         self._heard: dict[str, float] = {}  # run -> when its learner last spoke of it (monotonic), bounded
+        self._unsaved_ends: dict[str, tuple[RunStatus, str | None, int]] = {}  # run -> final status refused, tries
         self._started = time.monotonic()  # runs not heard of since this gateway started count from here
         self._closed = threading.Event()
+        self.session = open_session("client", connect=[endpoint] if endpoint else [], connect_timeout_s=10.0,
+                                    config_file=config_file)
         self.scheduler = Scheduler(registry)
-        self.fleet = LiveLearners(self.session, self.scheduler.learner_changed)
-        self.scheduler.start(Assigner(registry, self.session, self.fleet, job_timeout_s))
-        # the learner's own status key: the ACL lets only learner L put on tendril/learner/L/runs/*/status
-        self._status = self.session.declare_subscriber(learner_status_key("*", "*"), self._on_status)
-        self._sweeper = threading.Thread(target=self._sweep_stale, name="stale-runs", daemon=True)
-        self._sweeper.start()
+        self.fleet = self._status = None
+        try:  # a failure half way leaves no session open and no thread running
+            self.fleet = LiveLearners(self.session, self.scheduler.learner_changed)
+            self.scheduler.start(Assigner(registry, self.session, self.fleet, job_timeout_s))
+            # the learner's own status key: the ACL lets only learner L put on tendril/learner/L/runs/*/status
+            self._status = self.session.declare_subscriber(learner_status_key("*", "*"), self._on_status)
+            self._sweeper = threading.Thread(target=self._sweep_stale, name="stale-runs", daemon=True)
+            self._sweeper.start()
+        except BaseException:
+            self.close()
+            raise
 
     def _sweep_stale(self) -> None:
         """Mark running runs stale once their learner has said nothing of them for ``stale_after_s``.
@@ -85,6 +95,7 @@ class ZenohDispatcher:
         (killed, or cut off); a report that comes later makes the run running again.
         """
         while not self._closed.wait(min(self.stale_after_s / 4, 5.0)):
+            self._retry_unsaved_ends()  # before the sweep: a run whose end is recorded is not made stale
             try:
                 now = time.monotonic()
                 running = [r.id for r in self.registry.runs.list("running", None, MAX_TRACKED_RUNS, 0)]
@@ -95,6 +106,14 @@ class ZenohDispatcher:
                                 run_id, self.stale_after_s)
             except Exception as exc:  # the sweep must outlive a busy database
                 log.error("could not check for stale runs: %s", exc)
+
+    def _retry_unsaved_ends(self) -> None:
+        """Apply again the final statuses the registry refused (busy, failing over): a run must not stay
+        running, then stale, with its robots held, because one write failed."""
+        with self._lock:
+            for run_id, (status, owner, tries) in list(self._unsaved_ends.items()):
+                self._unsaved_ends.pop(run_id)
+                self._take_or_keep(status, owner, tries + 1)
 
     def submit(self, run: RunRequest, run_id: str) -> None:
         self.scheduler.submit(run_id, run, self._hand_over_shared)
@@ -108,8 +127,10 @@ class ZenohDispatcher:
     def close(self) -> None:
         self._closed.set()
         self.scheduler.close()
-        self.fleet.close()
-        self._status.undeclare()
+        if self.fleet is not None:
+            self.fleet.close()
+        if self._status is not None:
+            self._status.undeclare()
         self.session.close()
 
     def _hand_over_shared(self, run_id: str, request: RunSpec, robots: list[str]) -> None:
@@ -123,7 +144,7 @@ class ZenohDispatcher:
             with self._lock:
                 self.registry.runs.assign_learner(run_id, learner)
                 for status in self._held.pop(run_id).values():
-                    self._take(status, learner)
+                    self._take_or_keep(status, learner)
         finally:
             with self._lock:
                 self._held.pop(run_id, None)
@@ -149,7 +170,21 @@ class ZenohDispatcher:
                     self._warn_once(status.run_id, "a status for run %s, which this gateway does not know",
                                     status.run_id)
                     return
-                self._take(status, owner)
+                except Exception as exc:  # in Zenoh's thread: nothing may escape; the learner says it again
+                    log.error("could not look up run %s for its %s status: %s", status.run_id, status.status, exc)
+                    return
+                self._take_or_keep(status, owner)
+
+    def _take_or_keep(self, status: RunStatus, owner: str | None, tries: int = 1) -> None:
+        """(``_lock`` held) ``_take``; a final status the registry refuses is kept and tried again."""
+        try:
+            self._take(status, owner)
+        except Exception as exc:
+            final = status.status in ("succeeded", "failed", "cancelled") and tries < END_TRIES
+            log.error("could not record the %s status of run %s%s: %s", status.status, status.run_id,
+                      " (tried again shortly)" if final else "", exc)
+            if final:
+                remember(self._unsaved_ends, status.run_id, (status, owner, tries), MAX_RETRIED_ENDS)
 
     def _hold(self, status: RunStatus) -> None:
         held = self._held[status.run_id]
@@ -198,9 +233,9 @@ class ZenohDispatcher:
         log.warning(message, *args)
 
 
-def remember(table: dict, key: str, value) -> None:
-    """``table[key] = value``, forgetting the oldest entry beyond MAX_TRACKED_RUNS: statuses come from the network."""
+def remember(table: dict, key: str, value, most: int = MAX_TRACKED_RUNS) -> None:
+    """``table[key] = value``, forgetting the oldest entry beyond ``most``: statuses come from the network."""
     table[key] = value
-    if len(table) > MAX_TRACKED_RUNS:
+    if len(table) > most:
         del table[next(iter(table))]
 

@@ -99,8 +99,15 @@ class CheckpointPusher:
         self._thread.start()
 
     def push(self) -> None:
+        """One checkpoint to the gateway; whatever goes wrong is logged (once) and the next push goes on."""
         if self.lost:
             return
+        try:
+            self._push()
+        except Exception as exc:  # a bad history, an odd answer: the pusher and the run outlive it
+            self._warn(f"{type(exc).__name__}: {exc}")
+
+    def _push(self) -> None:
         self.seq += 1
         body = checkpoint_of(self.run, self.learner, self.seq).to_json()
         if len(body) > MAX_CHECKPOINT_BYTES:
@@ -117,7 +124,9 @@ class CheckpointPusher:
             else:
                 self._warn(str(exc))
             return
-        self.seq = max(self.seq, int(kept.get("seq", self.seq)))  # a newer one there: go on above it
+        if not isinstance(kept, dict) or isinstance(kept.get("seq"), bool) or not isinstance(kept.get("seq"), int):
+            raise ValueError(f"the gateway's answer to a checkpoint is not one: {str(kept)[:200]}")
+        self.seq = max(self.seq, kept["seq"])  # a newer one there: go on above it
 
     def stop(self, final: bool) -> None:
         """Stop pushing; ``final``: push the checkpoint as it stands first (the learner stops, the run does not)."""

@@ -59,6 +59,10 @@ from .train import job_config, job_scenario, train_job
 log = logging.getLogger("tendril.learner")
 STATUS_EVERY_S = 0.5
 ENDED = ("succeeded", "failed", "cancelled")  # a run the gateway has so is never resumed
+# A run's last status is one Zenoh put, lost if the gateway is restarting or its registry is busy: it is
+# said again after each of these pauses until GET /runs/{id} shows the run ended (about 2 minutes in all).
+END_CONFIRM_PAUSES_S = (0.2, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0, 30.0, 60.0)
+CLOSE_WAIT_S = 30.0  # close() waits this long in all for the runs to leave their checkpoints
 
 
 class PolicyUploader:
@@ -102,32 +106,41 @@ class LearnerService:
         self._lock = threading.Lock()
         self._closing = False
         self._threads: list[threading.Thread] = []
-        self._resume_unfinished()  # before taking jobs, so a resumed run cannot be started twice
-        self._jobs = session.declare_queryable(LEARNER_JOBS_KEY, lambda query: self._on_job(query, own=False))
-        self._own_jobs = session.declare_queryable(learner_jobs_key(learner_id),
-                                                   lambda query: self._on_job(query, own=True))
-        self._cancels = session.declare_subscriber(run_cancel_key("*"), self._on_cancel)
-        self._alive = session.declare_queryable(
-            learner_alive_key(learner_id),
-            lambda query: query.reply(learner_alive_key(learner_id), json.dumps({"learner": learner_id,
-                                                                               "runs": len(self._runs)})))
-        # last: a gateway that sees the token may send jobs at once
-        self._token = session.liveliness().declare_token(learner_token_key(learner_id))
+        self._jobs = self._own_jobs = self._cancels = self._alive = self._token = None
+        self._stopping = threading.Event()  # set by close(): runs stop confirming their ends
+        try:  # a declaration that fails leaves none of the others behind
+            self._resume_unfinished()  # before taking jobs, so a resumed run cannot be started twice
+            self._jobs = session.declare_queryable(LEARNER_JOBS_KEY, lambda query: self._on_job(query, own=False))
+            self._own_jobs = session.declare_queryable(learner_jobs_key(learner_id),
+                                                       lambda query: self._on_job(query, own=True))
+            self._cancels = session.declare_subscriber(run_cancel_key("*"), self._on_cancel)
+            self._alive = session.declare_queryable(
+                learner_alive_key(learner_id),
+                lambda query: query.reply(learner_alive_key(learner_id), json.dumps({"learner": learner_id,
+                                                                                   "runs": len(self._runs)})))
+            # last: a gateway that sees the token may send jobs at once
+            self._token = session.liveliness().declare_token(learner_token_key(learner_id))
+        except BaseException:
+            self.close()
+            raise
 
     def close(self) -> None:
         """Stop: runs under way keep their checkpoints and job files, and resume at the next start."""
         with self._lock:
             self._closing = True
             runs = list(self._runs.values())
+        self._stopping.set()
         for run in runs:
             run.cancel()
+        deadline = time.monotonic() + CLOSE_WAIT_S
         for thread in self._threads:
-            thread.join(10)  # each leaves its checkpoint with the gateway on its way out
-        self._token.undeclare()  # now the gateway may hand the runs to another learner
-        self._jobs.undeclare()
-        self._own_jobs.undeclare()
-        self._cancels.undeclare()
-        self._alive.undeclare()
+            thread.join(max(deadline - time.monotonic(), 0.0))  # each leaves its checkpoint on its way out
+            if thread.is_alive():
+                log.error("%s has not stopped within %g s; the gateway may give its run to another learner",
+                          thread.name, CLOSE_WAIT_S)
+        for declared in (self._token, self._jobs, self._own_jobs, self._cancels, self._alive):
+            if declared is not None:  # the token first: now the gateway may hand the runs to another learner
+                declared.undeclare()
         self.uploader.close()
 
     def _on_job(self, query, own: bool) -> None:
@@ -168,8 +181,8 @@ class LearnerService:
         thread.start()
 
     def _run(self, job: TrainJob) -> None:
-        publishers = [self.session.declare_publisher(key) for key in
-                      (learner_status_key(self.learner_id, job.run_id), run_status_key(job.run_id))]
+        publishers: list = []  # declared inside the try: if that fails, the run fails and leaves _runs
+        last_word: list[bytes] = []  # the run's final status, said again until the gateway has it
         last = [0.0]
         done_so_far = [0]
         started: list = []  # the run's RemoteRun once train_job has made it: its mean theta goes in each status
@@ -182,6 +195,8 @@ class LearnerService:
                                 total=total, **extra).to_json()
             for publisher in publishers:  # the gateway's key, then the one for everyone watching
                 publisher.put(message)
+            if state in ENDED:
+                last_word.append(message)
 
         def progress(done: int, total: int) -> None:
             done_so_far[0] = done
@@ -203,6 +218,8 @@ class LearnerService:
         total = job.iterations * job.executions
         keep_job = False
         try:
+            publishers.extend(self.session.declare_publisher(key) for key in
+                              (learner_status_key(self.learner_id, job.run_id), run_status_key(job.run_id)))
             after_seq[0] = self._take_over(job)
             policy = train_job(self.session, job, runs_dir=self.runs_dir, progress=progress, on_run=keep)
             for pusher in pushers:  # the run is done: the gateway drops its checkpoint when it hears so
@@ -229,6 +246,8 @@ class LearnerService:
         finally:
             for pusher in pushers:
                 pusher.stop(final=False)
+            if last_word and not self._confirm_end(job.run_id, last_word[-1], publishers[:1]):
+                keep_job = True  # unconfirmed: at the next start the gateway is asked again (and the run resumed)
             for publisher in publishers:
                 publisher.undeclare()
             with self._lock:
@@ -236,17 +255,37 @@ class LearnerService:
             if not keep_job:
                 (self.runs_dir / job.run_id / "job.json").unlink(missing_ok=True)
 
+    def _confirm_end(self, run_id: str, message: bytes, publishers: list) -> bool:
+        """Say the run's last status again until the gateway shows the run ended, or no longer this learner's
+        (True then, and without a gateway); False when it still does not after END_CONFIRM_PAUSES_S."""
+        if self.uploader.gateway is None:
+            return True
+        for pause in END_CONFIRM_PAUSES_S:
+            if self._stopping.wait(pause):
+                return False  # the learner stops: the next start asks again
+            owner = self.uploader.run_owner(run_id)
+            if owner is not None and (owner[0] in ENDED or owner[1] != self.learner_id):
+                return True
+            for publisher in publishers:  # the gateway's own key: the one that counts
+                publisher.put(message)
+        log.warning("run %s: the gateway does not show it ended; asking again at the next start", run_id)
+        return False
+
     def _take_over(self, job: TrainJob) -> int:
         """Adopt the gateway's checkpoint of the run when it is ahead of this learner's run directory (a run
         taken over from a learner that is gone); the seq to push above. InputError for a bad checkpoint."""
         if self.uploader.gateway is None:
             return 0
         try:
-            checkpoint = fetch(self.uploader.gateway, job.run_id)
+            checkpoint = fetch(self.uploader.gateway, job.run_id)  # retried; None only for a 404
         except GatewayError as exc:
-            log.warning("run %s: no checkpoint from the gateway (%s); going on from this learner's own", job.run_id,
-                        exc)
-            return 0
+            if (self.runs_dir / job.run_id / "incarnation.json").exists():  # this learner ran it: its ids move on
+                log.warning("run %s: no checkpoint from the gateway (%s); going on from this learner's own",
+                            job.run_id, exc)
+                return 0
+            # from scratch, its command ids would be the dead learner's, answered from the robots' reply caches
+            raise GatewayError(f"cannot take run {job.run_id} over: the gateway's checkpoint could not be read "
+                               f"({exc.reason})", method=exc.method, path=exc.path, status=exc.status) from None
         if checkpoint is None:
             return 0
         adopt(self.runs_dir / job.run_id, job_config(job), checkpoint)

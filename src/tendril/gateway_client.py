@@ -101,6 +101,14 @@ class GatewayClient:
         """The 2xx answer to METHOD PATH, retried as the module says; else GatewayRefused or GatewayUnavailable."""
         method = method.upper()
         safe = method in IDEMPOTENT_METHODS if idempotent is None else idempotent
+        try:
+            return self._retrying(attempts)(self._attempt, method, path, safe, json=json, content=content,
+                                            headers=headers)
+        except _Retry as last:
+            raise last.error from None
+
+    def _retrying(self, attempts: int | None) -> Retrying:
+        """The retry policy of the module docstring: what raises _Retry goes again, with back-off."""
         exponential = wait_exponential(multiplier=self.first_delay_s, max=self.max_delay_s)
 
         def wait(state: RetryCallState) -> float:
@@ -110,13 +118,9 @@ class GatewayClient:
         def before_sleep(state: RetryCallState) -> None:
             log.warning("gateway at %s: %s; retrying", self.base_url, state.outcome.exception())
 
-        retrying = Retrying(stop=stop_after_attempt(attempts or self.attempts), wait=wait, sleep=self._sleep,
-                            retry=retry_if_exception(lambda exc: isinstance(exc, _Retry)),
-                            before_sleep=before_sleep, reraise=True)
-        try:
-            return retrying(self._attempt, method, path, safe, json=json, content=content, headers=headers)
-        except _Retry as last:
-            raise last.error from None
+        return Retrying(stop=stop_after_attempt(attempts or self.attempts), wait=wait, sleep=self._sleep,
+                        retry=retry_if_exception(lambda exc: isinstance(exc, _Retry)),
+                        before_sleep=before_sleep, reraise=True)
 
     def _attempt(self, method: str, path: str, safe: bool, **how: Any) -> httpx.Response:
         try:
@@ -193,17 +197,30 @@ class GatewayClient:
         return _json(self.request("PUT", f"/runs/{run_id}/checkpoint", content=body, attempts=attempts,
                                   headers={"Content-Type": "application/json", LEARNER_HEADER: learner}))
 
-    def get_checkpoint(self, run_id: str, max_bytes: int = MAX_CHECKPOINT_BYTES) -> bytes | None:
-        """GET /runs/{id}/checkpoint: its bytes (read up to ``max_bytes``, InputError beyond), None if it has none."""
+    def get_checkpoint(self, run_id: str, max_bytes: int = MAX_CHECKPOINT_BYTES,
+                       attempts: int | None = None) -> bytes | None:
+        """GET /runs/{id}/checkpoint: its bytes (read up to ``max_bytes``, InputError beyond), None if it has none
+        (404). Retried as any GET; GatewayRefused for another 4xx, GatewayUnavailable when retries run out."""
+        try:
+            return self._retrying(attempts)(self._checkpoint_once, run_id, max_bytes)
+        except _Retry as last:
+            raise last.error from None
+
+    def _checkpoint_once(self, run_id: str, max_bytes: int) -> bytes | None:
         path = f"/runs/{run_id}/checkpoint"
         try:
             with self._http.stream("GET", path) as response:
                 if response.status_code == 404:
                     return None
                 if not response.is_success:
+                    status = response.status_code
                     excerpt = response.read()[:EXCERPT_CHARS].decode(errors="replace")
-                    raise GatewayRefused(f"GET {path} failed: {response.status_code} {excerpt}", method="GET",
-                                         path=path, status=response.status_code, excerpt=excerpt)
+                    fields = {"method": "GET", "path": path, "status": status, "excerpt": excerpt,
+                              "reason": f"{status} {excerpt}"}
+                    message = f"GET {path} failed: {status} {excerpt}"
+                    if status >= 500:
+                        raise _Retry(GatewayUnavailable(message, **fields), _retry_after(response))
+                    raise GatewayRefused(message, **fields)
                 declared = response.headers.get("Content-Length", "0")
                 if not declared.isdigit() or int(declared) > max_bytes:
                     raise InputError(f"the checkpoint of run {run_id} is {declared} bytes, over the {max_bytes} "
@@ -215,8 +232,8 @@ class GatewayClient:
                         raise InputError(f"the checkpoint of run {run_id} is over the {max_bytes} bytes allowed")
                     chunks.append(chunk)
         except httpx.HTTPError as exc:
-            raise GatewayUnavailable(f"GET {path}: the gateway does not answer ({exc})", method="GET", path=path,
-                                     reason=str(exc)) from None
+            raise _Retry(GatewayUnavailable(f"GET {path}: the gateway does not answer ({exc})", method="GET",
+                                            path=path, reason=str(exc))) from exc
         return b"".join(chunks)
 
 

@@ -23,6 +23,7 @@ from .wire import RUN_ID_PATTERN, LearnerId, RobotId, parse_bounded
 # theta's history being most of it. A larger run still resumes from its own disk, not elsewhere.
 MAX_CHECKPOINT_BYTES = 16 * 1024 * 1024
 MAX_EXECUTIONS = 10_000  # RunFields.executions' bound
+MAX_SEQ = 2**31 - 1  # the registry's column is a 32-bit integer on every backend
 LEARNER_HEADER = "X-Tendril-Learner"  # names the learner a PUT comes from: it must be the run's assignee
 
 
@@ -45,7 +46,7 @@ class RunCheckpoint(BaseModel):
 
     run_id: str = Field(pattern=RUN_ID_PATTERN)
     learner: LearnerId = Field(description="the learner that wrote it, the run's assignee then")
-    seq: StrictInt = Field(ge=1, le=2**63 - 1, description="greater than every earlier checkpoint's of the run")
+    seq: StrictInt = Field(ge=1, le=MAX_SEQ, description="greater than every earlier checkpoint's of the run")
     incarnation: StrictInt = Field(ge=0, description="the run's command ids so far: a taker starts above it")
     config: dict[str, Any] = Field(description="the learner's RunConfig, checked against the taker's own")
     done: list[CheckpointExecution] = Field(max_length=MAX_EXECUTIONS)

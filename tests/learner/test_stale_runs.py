@@ -1,4 +1,5 @@
-"""A learner killed mid-run: the gateway marks the run stale after its timeout; a learner back resumes it."""
+"""A learner killed mid-run: the gateway puts the run back in the queue when its token goes (or marks it stale
+after its timeout, whichever it sees first); a learner back resumes it."""
 
 import time
 
@@ -13,7 +14,7 @@ def status_becomes(client, run_id, wanted, timeout_s=30.0):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         run = client.get(f"/runs/{run_id}").json()
-        if run["status"] == wanted:
+        if run["status"] in ((wanted,) if isinstance(wanted, str) else wanted):
             return run
         time.sleep(0.2)
     raise TimeoutError(f"run {run_id} is {run['status']}, not {wanted}")
@@ -40,8 +41,11 @@ def test_a_run_whose_learner_died_goes_stale_and_runs_again_when_a_learner_resum
                                             "seed": 1, "executions": 1}).json()["id"]
         status_becomes(client, run_id, "running")
         first.kill()  # as a crash would: no word to the gateway
-        stale = status_becomes(client, run_id, "stale", timeout_s=20)
-        assert stale["progress"]["iteration"] > 0
+        # its token's end moves it back to the queue (no other learner is alive) after DEPARTURE_GRACE_S, 1 s,
+        # which comes before the 2 s of silence that make it stale: either way it waits with its progress
+        left = status_becomes(client, run_id, ("stale", "queued"), timeout_s=20)
+        assert left["progress"]["iteration"] > 0
+        assert left["status"] == "stale" or left["queued_reason"] == "no live learner", left
         group.start("learner-again", learner, env=env, ready="tendril learner ready")
         status_becomes(client, run_id, "running")  # resumed from its checkpoint, the gateway hears it again
         assert client.post(f"/runs/{run_id}/cancel").status_code == 200

@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
+from tendril.errors import InputError
 from tendril.run_checkpoint import LEARNER_HEADER, MAX_CHECKPOINT_BYTES, RunCheckpoint
 from tendril.wire import ROBOT_ID_PATTERN
 
@@ -37,7 +38,9 @@ def start_run(request: RunRequest, reg: Annotated[Registry, Depends(registry)],
     try:
         learner.submit(resolved, run.id)
     except Exception as exc:  # whatever the dispatcher raised: the run must not stay queued forever
-        reg.runs.finish(run.id, None, f"the run was not handed to a learner: {exc}")
+        reason = f"the run was not handed to a learner: {exc}"
+        if reg.runs.requeue(run.id, None, reason):  # unless another gateway has given it to a learner meanwhile
+            reg.runs.finish(run.id, None, reason)
     return run_body(reg.runs.get(run.id))
 
 
@@ -100,9 +103,16 @@ async def put_checkpoint(run_id: RunIdPath, request: Request, reg: Annotated[Reg
     if (checkpoint.run_id, checkpoint.learner) != (run_id, learner):
         raise HTTPException(422, f"the checkpoint is of run {checkpoint.run_id} by {checkpoint.learner}, "
                                  f"not of run {run_id} by {learner}")
-    stored = await run_in_threadpool(reg.checkpoints.put, run_id, checkpoint.seq, body)
-    kept = checkpoint.seq if stored else (await run_in_threadpool(reg.checkpoints.get, run_id)).seq
-    return CheckpointStored(run_id=run_id, seq=kept, stored=stored)
+    try:
+        stored = await run_in_threadpool(reg.checkpoints.put, run_id, checkpoint.seq, body)
+    except InputError as exc:  # the store's own bounds: the request is wrong, retrying cannot help
+        raise HTTPException(422, str(exc)) from None
+    if stored:
+        return CheckpointStored(run_id=run_id, seq=checkpoint.seq, stored=True)
+    found = await run_in_threadpool(reg.checkpoints.get, run_id)
+    if found is None:  # the run ended between the put and this read: its checkpoint went with it
+        raise HTTPException(409, f"run {run_id} has ended: its checkpoints are gone")
+    return CheckpointStored(run_id=run_id, seq=found.seq, stored=False)
 
 
 @router.get("/runs/{run_id}/checkpoint", dependencies=[Depends(require_read)],

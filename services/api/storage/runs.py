@@ -110,6 +110,16 @@ class RunStore:
                               .group_by(runs.c.learner))
         return {learner: count for learner, count in rows}
 
+    def queued_unassigned(self, limit: int) -> list[StoredRun]:
+        """The queued runs no learner has yet, oldest first: the ones to place."""
+        query = select(*COLUMNS).where(runs.c.status == "queued", runs.c.learner.is_(None))
+        return [_run(row) for row in self._db.fetch(query.order_by(runs.c.seq).limit(limit))]
+
+    def has_stale(self, learner: str) -> bool:
+        """Whether a run assigned to ``learner`` is stale (nothing heard of it for a while)."""
+        query = select(runs.c.id).where(runs.c.status == "stale", runs.c.learner == learner).limit(1)
+        return bool(self._db.fetch(query))
+
     def active_of(self, learner: str) -> list[StoredRun]:
         """The runs not yet ended assigned to ``learner``, oldest first."""
         rows = self._db.fetch(select(*COLUMNS).where(IS_ACTIVE, runs.c.learner == learner).order_by(runs.c.seq))
