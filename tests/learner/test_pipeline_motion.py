@@ -6,8 +6,6 @@ s', failed and slipped moves included) are the same on both sides.
 """
 
 import json
-import threading
-import time
 
 import numpy as np
 import pytest
@@ -18,6 +16,7 @@ from tendril.experiments.pipeline import records_theta, run_remote
 from tendril.files import load_scenario
 from tendril.processes import ProcessGroup, free_port, start_router, start_sim
 from tendril.zenoh_config import open_session
+from tests.helpers.learner import learn_across_a_robot_restart
 
 from .test_pipeline_equals_offline import rendered_env
 
@@ -66,15 +65,8 @@ def test_a_robot_killed_mid_run_comes_back_and_the_run_ends_as_offline(shaky, tm
         result["records"] = run_remote(session, scenario, ["shaky-phoenix"], [4], seed, steps, "phoenix",
                                        runs_dir=tmp_path, progress=lambda done, total: progress.append(done))
 
-    learner = threading.Thread(target=learn)
-    learner.start()
-    while not progress or progress[-1] < 200:
-        time.sleep(0.02)
-    robot.kill()
-    time.sleep(1.0)
-    start_sim(group, endpoint, ["shaky-phoenix"], str(scenario_file), name="phoenix-again")
-    learner.join(180)
-    assert not learner.is_alive() and "records" in result
+    restart = lambda: start_sim(group, endpoint, ["shaky-phoenix"], str(scenario_file), name="phoenix-again")  # noqa: E731
+    assert learn_across_a_robot_restart(learn, progress, robot, 200, restart, 180) and "records" in result
     assert any("shaky-phoenix is not answering" in r.message for r in caplog.records)  # it was really away
     env = MotionEnv(rendered_env(scenario), scenario.motion, seed, [0])
     offline = train_vectorized(scenario.lattice(), env, scenario.learning, seed, [4], iterations=steps)

@@ -8,7 +8,7 @@ import numpy as np
 
 from tendril.policy_file import PolicyFile
 from tendril.processes import ProcessGroup, start_sim, tendril_command
-from tests.helpers.learner import train_policy
+from tests.helpers.learner import learn_across_a_robot_restart, train_policy
 
 ITERATIONS = 1500
 
@@ -57,15 +57,8 @@ def test_learner_waits_for_a_sigkilled_robot_and_ends_the_same(endpoint, session
                                             iterations=ITERATIONS, seed=5,
                                             progress=lambda done, total: progress.append(done))
 
-        learner = threading.Thread(target=learn)
-        learner.start()
-        while not progress or progress[-1] < 300:
-            time.sleep(0.02)
-        robot.kill()
-        time.sleep(1.0)
-        start_sim(group, endpoint, ["phoenix"], name="phoenix-again")
-        learner.join(120)
-        assert not learner.is_alive()
+        assert learn_across_a_robot_restart(
+            learn, progress, robot, 300, lambda: start_sim(group, endpoint, ["phoenix"], name="phoenix-again"), 120)
     assert any("phoenix is not answering" in r.message for r in caplog.records)
     assert np.array_equal(result["policy"].theta, reference.theta)
     assert np.array_equal(result["policy"].w, reference.w)
